@@ -1,0 +1,5 @@
+"""Control laws. Importing this package registers every shipped law."""
+
+from hvsa_control.laws import ii, motor_pd  # noqa: F401  (registration side effect)
+from hvsa_control.laws.base import (Command, Law, law_entry, MeasuredState,  # noqa: F401
+                                    register_law, registered_laws)

@@ -1,0 +1,139 @@
+"""The interface every control law implements, and the law registry.
+
+A law is built from a frozen gains dataclass and a controller-side model, and maps the measured
+state and the reference of one control instant to a motor command plus named diagnostics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any, Callable, ClassVar, Mapping, Protocol
+
+import numpy as np
+
+from hvsa_control.errors import ConfigError, LawDomainError
+from hvsa_control.trajectories import Reference
+
+FloatArray = np.ndarray
+
+
+@dataclass
+class MeasuredState:
+    """Link- and motor-side state as the controller measures it.
+
+    Attributes:
+        q: link positions, rad.
+        qd: link velocities, rad/s.
+        theta: motor positions (tendon coordinates), rad.
+        theta_d: motor velocities, rad/s.
+    """
+
+    q: FloatArray
+    qd: FloatArray
+    theta: FloatArray
+    theta_d: FloatArray
+
+
+@dataclass
+class Command:
+    """Output of one control cycle.
+
+    Attributes:
+        u: motor torques (tendon motor forces f_m of paper 000), N m.
+        diagnostics: values in the order of the law's ``diagnostic_names``.
+    """
+
+    u: FloatArray
+    diagnostics: FloatArray
+
+
+class Law(Protocol):
+    """A control law: ``compute(t, state, reference) -> Command``."""
+
+    name: ClassVar[str]
+
+    @property
+    def diagnostic_names(self) -> tuple[str, ...]:
+        """Names of the entries of Command.diagnostics (e.g. 'z1[0]', 'delta[1]')."""
+
+    def compute(self, t: float, state: MeasuredState, reference: Reference) -> Command:
+        """Motor command for the state measured at time t (s)."""
+
+
+def ensure_finite(u: FloatArray, law: str) -> FloatArray:
+    """Return u, or raise LawDomainError if any entry is NaN or inf (never command those)."""
+    if not np.isfinite(u).all():
+        raise LawDomainError(f'law {law!r} computed a non-finite command {u.tolist()}; '
+                             'the state is outside what the law can handle')
+    return u
+
+
+def gains_from_mapping(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
+    """Build a frozen gains dataclass from a mapping, refusing unknown keys by name."""
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f'{prefix}.{unknown[0]}', f'unknown gain; allowed: {sorted(known)}')
+    try:
+        return cls(**data)
+    except TypeError as exc:
+        raise ConfigError(prefix, str(exc)) from exc
+
+
+@dataclass(frozen=True)
+class LawEntry:
+    """How to build one registered law."""
+
+    name: str
+    gains_type: type
+    factory: Callable[..., Law]
+    summary: str
+
+
+_REGISTRY: dict[str, LawEntry] = {}
+
+
+def register_law(name: str, gains_type: type, summary: str) -> Callable[[type], type]:
+    """Class decorator that makes a law selectable by name (scenario files, the node)."""
+
+    def decorate(cls: type) -> type:
+        if name in _REGISTRY:
+            raise ValueError(f'law {name!r} is registered twice')
+        _REGISTRY[name] = LawEntry(name, gains_type, cls, summary)
+        cls.name = name
+        return cls
+
+    return decorate
+
+
+def registered_laws() -> dict[str, LawEntry]:
+    """Every registered law by name (importing hvsa_control.laws registers the shipped ones)."""
+    return dict(_REGISTRY)
+
+
+def law_entry(name: str) -> LawEntry:
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ConfigError('law', f'unknown law {name!r}; registered: '
+                          f'{sorted(_REGISTRY)}') from None
+
+
+def as_matrix(name: str, value: Any, size: int, positive_definite: bool = True) -> FloatArray:
+    """A gain given as a scalar, a diagonal or a full matrix, as a size x size array."""
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0:
+        array = np.eye(size) * float(array)
+    elif array.ndim == 1:
+        if array.size != size:
+            raise ConfigError(name, f'needs {size} diagonal entries, got {array.size}')
+        array = np.diag(array)
+    if array.shape != (size, size) or not np.all(np.isfinite(array)):
+        raise ConfigError(name, f'must be a scalar, {size} diagonal entries or a {size} x {size} '
+                          f'matrix, got {value!r}')
+    if positive_definite:
+        if not np.allclose(array, array.T):
+            raise ConfigError(name, f'must be symmetric, got {array.tolist()}')
+        if np.any(np.linalg.eigvalsh(array) <= 0.0):
+            raise ConfigError(name, f'must be positive definite, got {array.tolist()}')
+    return array

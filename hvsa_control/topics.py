@@ -1,0 +1,46 @@
+"""Topic names, message types and QoS shared by the offline runner, the nodes and the recorder.
+
+All names are relative, so a node started in a namespace (the demo uses ``hvsa``) publishes
+``/hvsa/link/joint_states`` and so on. A bag written offline uses the same names under the
+``/hvsa`` namespace, so one analysis reads bags from either source.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+#: Namespace the offline runner writes under and the demo graph runs in.
+DEFAULT_NAMESPACE: Final = 'hvsa'
+
+LINK_STATE: Final = 'link/joint_states'
+MOTOR_STATE: Final = 'motor/joint_states'
+SPRING_STATE: Final = 'spring/torques'
+TORQUE_COMMAND: Final = 'motor/torque_command'
+REFERENCE: Final = 'reference'
+PRETENSION: Final = 'pretension'
+EXTERNAL_TORQUE: Final = 'external_torque'
+DIAGNOSTICS: Final = 'controller/diagnostics'
+TRAJECTORY: Final = 'trajectory'
+
+JOINT_STATE_TYPE: Final = 'sensor_msgs/msg/JointState'
+FLOAT_ARRAY_TYPE: Final = 'std_msgs/msg/Float64MultiArray'
+TRAJECTORY_TYPE: Final = 'trajectory_msgs/msg/JointTrajectory'
+
+#: Every topic hvsa publishes, with its message type (rosbags spelling).
+MESSAGE_TYPES: Final[dict[str, str]] = {
+    LINK_STATE: JOINT_STATE_TYPE,
+    MOTOR_STATE: JOINT_STATE_TYPE,
+    SPRING_STATE: JOINT_STATE_TYPE,
+    TORQUE_COMMAND: JOINT_STATE_TYPE,
+    REFERENCE: JOINT_STATE_TYPE,
+    PRETENSION: FLOAT_ARRAY_TYPE,
+    EXTERNAL_TORQUE: JOINT_STATE_TYPE,
+    DIAGNOSTICS: JOINT_STATE_TYPE,
+    TRAJECTORY: TRAJECTORY_TYPE,
+}
+
+
+def absolute(topic: str, namespace: str = DEFAULT_NAMESPACE) -> str:
+    """Return ``/namespace/topic`` for a relative topic name."""
+    namespace = namespace.strip('/')
+    return f'/{namespace}/{topic}' if namespace else f'/{topic}'

@@ -1,0 +1,140 @@
+"""Plants: the physics the simulator integrates.
+
+The antagonistic tendon joint of paper 000, eqs. (11)-(15), with the state stacked as
+``x = (q, qd, theta, theta_d)`` (n, n, m, m entries; units rad, rad/s, rad, rad/s):
+
+    q'       = qd
+    qd'      = M^-1 (P f_t(theta - P^T q) + tau_ext)
+    theta'   = theta_d
+    theta_d' = M_theta^-1 (u - f_f0 theta_d - f_t(theta - P^T q))
+
+Symbols as in :mod:`hvsa_control.antagonistic`. The plant takes its own
+:class:`~hvsa_control.antagonistic.AntagonisticJointModel`; the controller gets a separate one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.laws.base import MeasuredState
+
+FloatArray = np.ndarray
+
+
+@dataclass
+class PlantOutputs:
+    """What the simulator publishes besides the state.
+
+    Attributes:
+        elongation: tendon elongations theta - P^T q, rad.
+        force: tendon forces f_t, N m.
+        link_torque: spring torque on the link P f_t, N m.
+    """
+
+    elongation: FloatArray
+    force: FloatArray
+    link_torque: FloatArray
+
+
+class AntagonisticJointPlant:
+    """Antagonistic tendon joint with exponential tendons and viscous motor friction.
+
+    Args:
+        model: true plant parameters.
+    """
+
+    def __init__(self, model: AntagonisticJointModel) -> None:
+        self.model = model
+        self.n = model.n_joints
+        self.m = model.n_tendons
+        self._p = model.coupling
+        self._pt = model.coupling.T.copy()
+        self._m_inv = model.link_inertia_inv
+        self._inv_motor = 1.0 / model.motor_inertia
+        self._friction = model.motor_friction
+        self._spring = model.spring
+        self._k = model.tendon_stiffness
+        self._gamma = model.tendon_gamma
+        # xdot = x A^T + f B_f^T + B_u u + B_tau tau_ext, elongation = x C^T (row forms; the
+        # integrator calls the right-hand side four times a step, so it is a few products).
+        n, m = self.n, self.m
+        size = 2 * (n + m)
+        a = np.zeros((size, size))
+        a[:n, n:2 * n] = np.eye(n)
+        a[2 * n:2 * n + m, 2 * n + m:] = np.eye(m)
+        a[2 * n + m:, 2 * n + m:] = -np.diag(self._inv_motor * self._friction)
+        b_f = np.zeros((size, m))
+        b_f[n:2 * n] = self._m_inv @ self._p
+        b_f[2 * n + m:] = -np.diag(self._inv_motor)
+        c = np.zeros((m, size))
+        c[:, :n] = -self._pt
+        c[:, 2 * n:2 * n + m] = np.eye(m)
+        self._a_t = a.T.copy()
+        self._b_f_t = b_f.T.copy()
+        self._c_t = c.T.copy()
+        self._b_u = np.zeros((size, m))
+        self._b_u[2 * n + m:] = np.diag(self._inv_motor)
+        self._b_tau = np.zeros((size, n))
+        self._b_tau[n:2 * n] = self._m_inv
+
+    @property
+    def state_size(self) -> int:
+        return 2 * (self.n + self.m)
+
+    def pack(self, q: FloatArray, qd: FloatArray, theta: FloatArray,
+             theta_d: FloatArray) -> FloatArray:
+        """Stack (q, qd, theta, theta_d) into one state vector."""
+        return np.concatenate((q, qd, theta, theta_d)).astype(float)
+
+    def unpack(self, x: FloatArray) -> MeasuredState:
+        """Views of the stacked state as a MeasuredState (no copy)."""
+        n, m = self.n, self.m
+        return MeasuredState(x[:n], x[n:2 * n], x[2 * n:2 * n + m], x[2 * n + m:])
+
+    def derivative(self, x: FloatArray, u: FloatArray, tau_ext: FloatArray) -> FloatArray:
+        """dx/dt for state x, motor torques u (N m) and external link torque tau_ext (N m).
+
+        Returns a fresh array.
+        """
+        return self.derivative_with_input(x, self.input_term(u, tau_ext))
+
+    def input_term(self, u: FloatArray, tau_ext: FloatArray) -> FloatArray:
+        """The part of dx/dt that the inputs contribute, B_u u + B_tau tau_ext."""
+        return self._b_u @ u + self._b_tau @ tau_ext
+
+    def derivative_with_input(self, x: FloatArray, input_term: FloatArray) -> FloatArray:
+        """dx/dt given the precomputed :meth:`input_term` (the integrator's hot path)."""
+        f = self._k * np.expm1(self._gamma * (x @ self._c_t))
+        return x @ self._a_t + f @ self._b_f_t + input_term
+
+    def dynamics(self, u: FloatArray,
+                 tau_ext: Callable[[float], FloatArray]) -> Callable[[float, FloatArray],
+                                                                     FloatArray]:
+        """``f(t, x)`` for the integrator with u held and tau_ext a function of time.
+
+        The external torque is evaluated at the RK4 stage times; consecutive stages share
+        times (t + dt/2 twice, and t + dt is the next step's t), so each distinct time is
+        evaluated once.
+        """
+        u_term = self._b_u @ u
+        b_tau = self._b_tau
+        cache: list[object] = [None, None]
+
+        def f(t: float, x: FloatArray) -> FloatArray:
+            if cache[0] != t:
+                cache[0] = t
+                cache[1] = u_term + b_tau @ tau_ext(t)
+            return self.derivative_with_input(x, cache[1])  # type: ignore[arg-type]
+
+        return f
+
+    def outputs(self, x: FloatArray) -> PlantOutputs:
+        """Tendon elongations and forces and the link torque at state x."""
+        n, m = self.n, self.m
+        elongation = x[2 * n:2 * n + m] - self._pt @ x[:n]
+        force = self._spring.force(elongation)
+        return PlantOutputs(elongation, force, self._p @ force)
