@@ -1,0 +1,235 @@
+"""Reading and writing hvsa runs as rosbag2 bags with ``rosbags`` (no rclpy needed).
+
+One layout for offline and ROS runs (topics in :mod:`hvsa_control.topics`):
+
+* ``link/joint_states``: position q (rad), velocity qd (rad/s), effort = spring torque on the
+  link P f_t (N m);
+* ``motor/joint_states``: theta, theta_d, effort = applied motor torque (N m);
+* ``spring/torques``: position = tendon elongation (rad), effort = tendon force (N m);
+* ``motor/torque_command``: effort = commanded motor torque (N m);
+* ``reference``: position / velocity / effort = desired link position, velocity and
+  *acceleration* (rad, rad/s, rad/s^2);
+* ``pretension``: Float64MultiArray, w_n (N m);
+* ``external_torque``: effort = external link torque (N m);
+* ``controller/diagnostics``: JointState whose ``name`` lists the law's diagnostics and whose
+  ``position`` holds their values (stamped, self-describing).
+
+Analysis uses the header stamps (the simulated time), not the bag's receive times.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+import yaml
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+
+from hvsa_control import topics
+from hvsa_control.errors import HvsaError
+
+FloatArray = np.ndarray
+STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+
+
+class BagError(HvsaError):
+    """A bag could not be written or read; the message says which and why."""
+
+
+def typestore() -> Any:
+    """The ROS 2 Jazzy type store (message definitions for the bag's connections)."""
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+class RunBagWriter:
+    """Writes the hvsa topics of one run. Use as a context manager so the bag is closed.
+
+    Args:
+        path: bag directory to create (must not exist).
+        storage: 'mcap' or 'sqlite3'.
+        namespace: namespace the relative topic names are written under.
+    """
+
+    def __init__(self, path: Path | str, storage: str = 'mcap',
+                 namespace: str = topics.DEFAULT_NAMESPACE) -> None:
+        if storage not in STORAGES:
+            raise BagError(f'storage {storage!r} is not supported; use one of {sorted(STORAGES)}')
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f'bag directory {self.path} exists already; choose a new one')
+        self._store = typestore()
+        self._types = self._store.types
+        self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[storage])
+        self._namespace = namespace
+        self._connections: dict[str, Any] = {}
+        self._custom: dict[str, str] = {}
+
+    def __enter__(self) -> RunBagWriter:
+        self._writer.open()
+        for topic, msgtype in topics.MESSAGE_TYPES.items():
+            if topic == topics.TRAJECTORY:
+                continue
+            self._connections[topic] = self._writer.add_connection(
+                topics.absolute(topic, self._namespace), msgtype, typestore=self._store)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for key, value in self._custom.items():
+            self._writer.set_custom_data(key, value)
+        self._writer.close()
+
+    def set_custom(self, key: str, value: str) -> None:
+        """Store a string in metadata.yaml's custom_data (scenario, law, timing)."""
+        self._custom[key] = value
+
+    def _stamp(self, t: float) -> Any:
+        ns = int(round(t * 1e9))
+        return self._types['builtin_interfaces/msg/Time'](sec=ns // 1_000_000_000,
+                                                          nanosec=ns % 1_000_000_000)
+
+    def joint_state(self, topic: str, t: float, names: Sequence[str],
+                    position: FloatArray | None = None, velocity: FloatArray | None = None,
+                    effort: FloatArray | None = None) -> None:
+        """Write a sensor_msgs/JointState stamped with simulated time t (s)."""
+        types = self._types
+        empty = np.zeros(0)
+        msg = types['sensor_msgs/msg/JointState'](
+            header=types['std_msgs/msg/Header'](stamp=self._stamp(t), frame_id=''),
+            name=list(names),
+            position=empty if position is None else np.asarray(position, dtype=float),
+            velocity=empty if velocity is None else np.asarray(velocity, dtype=float),
+            effort=empty if effort is None else np.asarray(effort, dtype=float))
+        self._write(topic, t, msg)
+
+    def float_array(self, topic: str, t: float, data: FloatArray) -> None:
+        """Write a std_msgs/Float64MultiArray (bag time t; the message has no stamp)."""
+        types = self._types
+        layout = types['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0)
+        msg = types['std_msgs/msg/Float64MultiArray'](layout=layout,
+                                                      data=np.asarray(data, dtype=float))
+        self._write(topic, t, msg)
+
+    def _write(self, topic: str, t: float, msg: Any) -> None:
+        connection = self._connections[topic]
+        data = self._store.serialize_cdr(msg, connection.msgtype)
+        self._writer.write(connection, int(round(t * 1e9)), data)
+
+
+@dataclass
+class Series:
+    """One topic of a bag as arrays (rows: messages in stamp order).
+
+    Attributes:
+        t: header stamp in s (bag time for unstamped messages).
+        names: JointState names (empty for arrays).
+        position, velocity, effort: (messages, names) arrays; ``data`` for Float64MultiArray.
+    """
+
+    t: FloatArray
+    names: list[str] = field(default_factory=list)
+    position: FloatArray | None = None
+    velocity: FloatArray | None = None
+    effort: FloatArray | None = None
+    data: FloatArray | None = None
+
+    def column(self, name: str, kind: str = 'position') -> FloatArray:
+        if name not in self.names:
+            raise BagError(f'no entry {name!r} in this topic; it has {self.names}')
+        values = getattr(self, kind)
+        return values[:, self.names.index(name)]
+
+    def at(self, t: float) -> int:
+        """Index of the sample nearest to time t."""
+        return int(np.argmin(np.abs(self.t - t)))
+
+
+@dataclass
+class BagData:
+    """All hvsa topics of one bag."""
+
+    path: Path
+    series: dict[str, Series]
+    custom: dict[str, str]
+
+    @property
+    def label(self) -> str:
+        return self.custom.get('hvsa.scenario', self.path.name)
+
+    def topic(self, name: str) -> Series:
+        if name not in self.series:
+            raise BagError(f'bag {self.path} has no messages on {name!r}; it has '
+                           f'{sorted(self.series)}')
+        return self.series[name]
+
+
+def _stack(rows: list[Any]) -> FloatArray:
+    if not rows or any(len(r) != len(rows[0]) for r in rows):
+        return np.zeros((len(rows), 0))
+    return np.asarray(rows, dtype=float)
+
+
+def _custom_data(path: Path) -> dict[str, str]:
+    meta = path / 'metadata.yaml'
+    if not meta.is_file():
+        return {}
+    info = yaml.safe_load(meta.read_text()).get('rosbag2_bagfile_information', {})
+    return {str(k): str(v) for k, v in (info.get('custom_data') or {}).items()}
+
+
+def read_bag(path: Path | str, wanted: Iterable[str] | None = None) -> BagData:
+    """Read the hvsa topics of a bag (any namespace), keyed by their relative names.
+
+    Args:
+        path: bag directory (MCAP or sqlite3).
+        wanted: relative topic names to read; default every hvsa topic present.
+    """
+    path = Path(path)
+    if not (path / 'metadata.yaml').is_file():
+        raise BagError(f'{path} is not a rosbag2 directory (no metadata.yaml); was the '
+                       'recorder stopped cleanly?')
+    relative = set(wanted or topics.MESSAGE_TYPES)
+    collected: dict[str, dict[str, list[Any]]] = {}
+    try:
+        with AnyReader([path], default_typestore=typestore()) as reader:
+            connections = []
+            for conn in reader.connections:
+                for name in relative:
+                    if conn.topic == f'/{name}' or conn.topic.endswith(f'/{name}'):
+                        connections.append((conn, name))
+            by_id = {c.id: name for c, name in connections}
+            for conn, timestamp, raw in reader.messages(connections=[c for c, _ in
+                                                                     connections]):
+                name = by_id[conn.id]
+                msg = reader.deserialize(raw, conn.msgtype)
+                bucket = collected.setdefault(name, {'t': [], 'names': [], 'position': [],
+                                                     'velocity': [], 'effort': [],
+                                                     'data': []})
+                if hasattr(msg, 'header'):
+                    stamp = msg.header.stamp
+                    bucket['t'].append(stamp.sec + stamp.nanosec * 1e-9)
+                    bucket['names'] = list(msg.name)
+                    bucket['position'].append(msg.position)
+                    bucket['velocity'].append(msg.velocity)
+                    bucket['effort'].append(msg.effort)
+                else:
+                    bucket['t'].append(timestamp * 1e-9)
+                    bucket['data'].append(msg.data)
+    except Exception as exc:  # noqa: BLE001  (rosbags raises several unrelated types)
+        if isinstance(exc, BagError):
+            raise
+        raise BagError(f'cannot read bag {path}: {exc}') from exc
+    series = {}
+    for name, b in collected.items():
+        t = np.asarray(b['t'])
+        order = np.argsort(t, kind='stable')
+        series[name] = Series(
+            t=t[order], names=b['names'],
+            position=_stack(b['position'])[order] if b['position'] else None,
+            velocity=_stack(b['velocity'])[order] if b['velocity'] else None,
+            effort=_stack(b['effort'])[order] if b['effort'] else None,
+            data=_stack(b['data'])[order] if b['data'] else None)
+    return BagData(path, series, _custom_data(path))

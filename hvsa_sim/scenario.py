@@ -1,0 +1,385 @@
+"""Scenario files: plant, law, gains, controller model, rates and the reference timeline.
+
+One YAML file describes one closed-loop run. Every field has its unit below; unknown keys,
+wrong types and non-physical values are refused by name before anything runs.
+
+Example (``config/scenarios/antagonistic_ii.yaml``)::
+
+    name: antagonistic_ii
+    duration: 6.0            # s
+    dt: 1.0e-4               # s, RK4 step
+    control_period: 1.0e-4   # s, multiple of dt
+    plant: {...}             # PlantConfig
+    controller: {law: ii, gains: {...}, model_scale: {motor_inertia: 0.7}}
+    timeline:
+      - {at: 0.0, pretension: {value: [7.0710678118654755], ramp: 1.0}}
+      - {at: 2.0, trajectory: {goal: [0.2], duration: 0.5}}
+      - {at: 4.0, external_torque: {value: [1.0], time_constant: 0.01}}
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.config import load_dataclass
+from hvsa_control.errors import ConfigError, HvsaError
+from hvsa_control.laws import law_entry
+from hvsa_control.laws.base import gains_from_mapping, Law
+from hvsa_control.trajectories import Channel, ReferenceTimeline
+
+#: Folder of the scenarios shipped with hvsa (source tree or installed share/hvsa/config).
+SCENARIO_SUFFIX = '.yaml'
+
+
+def _multiple(name: str, value: float, base: float, base_name: str) -> int:
+    ratio = value / base
+    count = round(ratio)
+    if count < 1 or abs(ratio - count) > 1e-9 * max(1.0, ratio):
+        raise ConfigError(name, f'must be a whole multiple of {base_name} = {base} s, '
+                          f'got {value} s ({ratio:.6g} x)')
+    return int(count)
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial plant state; empty means zero."""
+
+    q: tuple[float, ...] = ()        # rad
+    qd: tuple[float, ...] = ()       # rad/s
+    theta: tuple[float, ...] = ()    # rad
+    theta_d: tuple[float, ...] = ()  # rad/s
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """An antagonistic tendon joint (paper 000, Table II values are the defaults)."""
+
+    type: str = 'antagonistic_joint'
+    link_inertia: tuple[tuple[float, ...], ...] = ((1.0,),)        # kg m^2, n x n
+    motor_inertia: tuple[float, ...] = (0.5, 0.5)                   # kg m^2, per motor
+    coupling: tuple[tuple[float, ...], ...] = ((1.0, -1.0),)       # m, P (n x m)
+    tendon_stiffness: tuple[float, ...] = (500.0, 500.0)            # N m / rad, k_t
+    tendon_gamma: tuple[float, ...] = (1.0, 1.0)                    # 1 / rad
+    motor_friction: tuple[float, ...] = (0.001, 0.001)              # N m s / rad, f_f0
+    joint_names: tuple[str, ...] = ('joint',)
+    motor_names: tuple[str, ...] = ('motor_1', 'motor_2')
+    tendon_names: tuple[str, ...] = ('tendon_1', 'tendon_2')
+    initial: InitialState = field(default_factory=InitialState)
+
+    def __post_init__(self) -> None:
+        if self.type != 'antagonistic_joint':
+            raise ConfigError('type', f'unknown plant type {self.type!r}; allowed: '
+                              'antagonistic_joint')
+        model = self.model()
+        n, m = model.n_joints, model.n_tendons
+        for key, names, size in (('joint_names', self.joint_names, n),
+                                 ('motor_names', self.motor_names, m),
+                                 ('tendon_names', self.tendon_names, m)):
+            if len(names) != size or len(set(names)) != size or not all(names):
+                raise ConfigError(key, f'needs {size} distinct non-empty names, got '
+                                  f'{list(names)}')
+        for key, size in (('q', n), ('qd', n), ('theta', m), ('theta_d', m)):
+            value = getattr(self.initial, key)
+            if value and len(value) != size:
+                raise ConfigError(f'initial.{key}', f'needs {size} values, got {len(value)}')
+
+    def model(self) -> AntagonisticJointModel:
+        """The true plant parameters as a model."""
+        return AntagonisticJointModel(
+            link_inertia=np.array(self.link_inertia), motor_inertia=np.array(self.motor_inertia),
+            coupling=np.array(self.coupling), tendon_stiffness=np.array(self.tendon_stiffness),
+            tendon_gamma=np.array(self.tendon_gamma),
+            motor_friction=np.array(self.motor_friction))
+
+    def initial_state(self) -> np.ndarray:
+        """Stacked (q, qd, theta, theta_d), zeros where not given."""
+        n, m = len(self.coupling), len(self.coupling[0])
+        parts = []
+        for key, size in (('q', n), ('qd', n), ('theta', m), ('theta_d', m)):
+            value = getattr(self.initial, key)
+            parts.append(np.array(value, dtype=float) if value else np.zeros(size))
+        return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The law, its gains and the controller's (possibly wrong) model of the plant."""
+
+    law: str = 'ii'
+    gains: dict[str, Any] = field(default_factory=dict)
+    #: Factors applied to the plant's parameters to get the controller's model (1 = exact).
+    model_scale: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        entry = law_entry(self.law)
+        gains_from_mapping(entry.gains_type, self.gains, 'gains')
+        for key, factor in self.model_scale.items():
+            if not factor > 0.0:
+                raise ConfigError(f'model_scale.{key}', f'must be > 0, got {factor}')
+
+
+@dataclass(frozen=True)
+class PretensionEvent:
+    value: tuple[float, ...]  # N m, w_n per null-space direction (>= 0: tendons pull)
+    ramp: float = 1.0         # s, length of the C^4 ramp from the current value
+
+
+@dataclass(frozen=True)
+class TrajectoryEvent:
+    goal: tuple[float, ...]   # rad, desired link position at the end
+    duration: float           # s, length of the C^4 rest-to-rest move
+
+
+@dataclass(frozen=True)
+class TorqueEvent:
+    value: tuple[float, ...]        # N m, external link torque after the step
+    time_constant: float = 0.01     # s, first-order filter (0: plain step)
+
+
+@dataclass(frozen=True)
+class TimelineEvent:
+    """One reference change at time ``at``: exactly one of the three kinds."""
+
+    at: float                                   # s
+    pretension: PretensionEvent | None = None
+    trajectory: TrajectoryEvent | None = None
+    external_torque: TorqueEvent | None = None
+
+    def __post_init__(self) -> None:
+        kinds = [k for k in ('pretension', 'trajectory', 'external_torque')
+                 if getattr(self, k) is not None]
+        if len(kinds) != 1:
+            raise ConfigError('at', f'an event needs exactly one of pretension, trajectory, '
+                              f'external_torque; got {kinds or "none"}')
+        if self.at < 0.0:
+            raise ConfigError('at', f'must be >= 0 s, got {self.at}')
+
+
+@dataclass(frozen=True)
+class AnalysisConfig:
+    """Windows the study's metrics are taken over."""
+
+    tracking_window: tuple[float, float] = (2.0, 4.0)   # s, [start, end) of tracking error
+    settle_window: float = 0.5                          # s, last part of the run for statics
+    force_sample_time: float = 1.9                      # s, when tendon forces are reported
+
+    def __post_init__(self) -> None:
+        if not self.tracking_window[0] < self.tracking_window[1]:
+            raise ConfigError('tracking_window', f'start must be before end, got '
+                              f'{list(self.tracking_window)}')
+        if not self.settle_window > 0.0:
+            raise ConfigError('settle_window', f'must be > 0 s, got {self.settle_window}')
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A closed-loop run. See the module docstring for the file layout."""
+
+    name: str
+    duration: float                  # s
+    dt: float = 1.0e-4               # s, integration step
+    control_period: float = 1.0e-4   # s, multiple of dt; command held in between
+    record_period: float | None = None  # s, multiple of control_period; default: every cycle
+    description: str = ''
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    timeline: tuple[TimelineEvent, ...] = ()
+    analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
+
+    def __post_init__(self) -> None:
+        for key in ('duration', 'dt', 'control_period'):
+            if not getattr(self, key) > 0.0:
+                raise ConfigError(key, f'must be > 0 s, got {getattr(self, key)}')
+        if not self.name or '/' in self.name:
+            raise ConfigError('name', f'must be a non-empty name without "/", got {self.name!r}')
+        _multiple('control_period', self.control_period, self.dt, 'dt')
+        if self.record_period is not None:
+            _multiple('record_period', self.record_period, self.control_period,
+                      'control_period')
+        _multiple('duration', self.duration, self.control_period, 'control_period')
+        model = self.plant.model()
+        n, p = model.n_joints, model.n_pretension
+        for i, event in enumerate(self.timeline):
+            key = f'timeline[{i}]'
+            if event.at > self.duration:
+                raise ConfigError(f'{key}.at', f'{event.at} s is after the end of the run '
+                                  f'({self.duration} s)')
+            if event.pretension is not None:
+                self._check_event(f'{key}.pretension', event.pretension.value, p,
+                                  event.pretension.ramp, 'ramp')
+                if min(event.pretension.value) < 0.0:
+                    raise ConfigError(f'{key}.pretension.value', f'must be >= 0 N m (a '
+                                      f'negative pretension makes the tendons push), got '
+                                      f'{list(event.pretension.value)}')
+            if event.trajectory is not None:
+                self._check_event(f'{key}.trajectory', event.trajectory.goal, n,
+                                  event.trajectory.duration, 'duration')
+            if event.external_torque is not None:
+                tc = event.external_torque.time_constant
+                if tc < 0.0:
+                    raise ConfigError(f'{key}.external_torque.time_constant',
+                                      f'must be >= 0 s, got {tc}')
+                self._check_event(f'{key}.external_torque', event.external_torque.value, n,
+                                  None, '')
+        self._check_tendons_pull(model)
+
+    @staticmethod
+    def _check_event(key: str, value: tuple[float, ...], size: int, length: float | None,
+                     length_key: str) -> None:
+        if len(value) != size:
+            raise ConfigError(key, f'needs {size} value(s), got {len(value)}')
+        if length is not None and not length > 0.0:
+            raise ConfigError(f'{key}.{length_key}', f'must be > 0 s, got {length}')
+
+    def _check_tendons_pull(self, model: AntagonisticJointModel) -> None:
+        """Refuse a timeline whose nominal tendon forces would push (paper 000, Sec. IV.B).
+
+        Along the reference, with the link on its target (e = 0 except the static deflection
+        under tau_ext), the tendons must supply ``f* = P^+ (M r'' - tau_ext) - N(P) w_n``.
+        """
+        timeline = self.reference_timeline()
+        pinv, mass, null = model.coupling_pinv, model.link_inertia, model.nullspace
+        step = self.record_period or self.control_period
+        count = int(round(self.duration / step))
+        for t in np.linspace(0.0, self.duration, min(count, 20000) + 1):
+            ref = timeline.evaluate(float(t))
+            f_star = pinv @ (mass @ ref.q[2] - ref.tau_ext[0]) - null @ ref.pretension[0]
+            if np.any(f_star < -1e-9):
+                raise ConfigError('timeline', f'at t = {t:.4f} s the reference needs tendon '
+                                  f'forces {np.round(f_star, 6).tolist()} N m; a tendon would '
+                                  'push. Raise the pretension before that time or make the '
+                                  'motion / torque smaller.')
+
+    @property
+    def steps_per_control(self) -> int:
+        return int(round(self.control_period / self.dt))
+
+    @property
+    def control_steps(self) -> int:
+        return int(round(self.duration / self.control_period))
+
+    @property
+    def record_every(self) -> int:
+        if self.record_period is None:
+            return 1
+        return int(round(self.record_period / self.control_period))
+
+    def controller_model(self) -> AntagonisticJointModel:
+        return self.plant.model().scaled(**self.controller.model_scale)
+
+    def build_law(self) -> Law:
+        entry = law_entry(self.controller.law)
+        gains = gains_from_mapping(entry.gains_type, self.controller.gains, 'controller.gains')
+        return entry.factory(self.controller_model(), gains)
+
+    def reference_timeline(self) -> ReferenceTimeline:
+        """The three reference channels (link, pretension, external torque) of the timeline."""
+        model = self.plant.model()
+        x0 = self.plant.initial_state()
+        link = Channel(x0[:model.n_joints], 4)
+        pretension = Channel(np.zeros(model.n_pretension), 2)
+        torque = Channel(np.zeros(model.n_joints), 1)
+        for event in sorted(self.timeline, key=lambda e: e.at):
+            if event.pretension is not None:
+                pretension.add_move_to(event.at, event.pretension.ramp, event.pretension.value)
+            elif event.trajectory is not None:
+                link.add_move_to(event.at, event.trajectory.duration, event.trajectory.goal)
+            elif event.external_torque is not None:
+                torque.add_step_to(event.at, event.external_torque.time_constant,
+                                   event.external_torque.value)
+        return ReferenceTimeline(link, pretension, torque)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """A plain mapping that :func:`scenario_from_mapping` turns back into this scenario."""
+        import dataclasses
+
+        def strip(value: Any) -> Any:
+            if isinstance(value, dict):
+                return {k: strip(v) for k, v in value.items() if v is not None}
+            if isinstance(value, (list, tuple)):
+                return [strip(v) for v in value]
+            return value
+
+        return strip(dataclasses.asdict(self))
+
+
+def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario:
+    """Validate a mapping as a Scenario. Raises ConfigError naming the key."""
+    del source
+    return load_dataclass(Scenario, data)
+
+
+def shipped_scenario_dirs() -> list[Path]:
+    """Where shipped scenarios are looked up: the source tree, then the installed share."""
+    dirs = [Path(__file__).resolve().parent.parent / 'config' / 'scenarios']
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        dirs.append(Path(get_package_share_directory('hvsa')) / 'config' / 'scenarios')
+    except Exception:  # noqa: BLE001  (no ament index: a plain source checkout)
+        pass
+    import sys
+    dirs.append(Path(sys.prefix) / 'share' / 'hvsa' / 'config' / 'scenarios')
+    return [d for d in dirs if d.is_dir()]
+
+
+def shipped_scenarios() -> dict[str, Path]:
+    """Shipped scenario names and their files (first folder wins)."""
+    found: dict[str, Path] = {}
+    for folder in shipped_scenario_dirs():
+        for path in sorted(folder.glob(f'*{SCENARIO_SUFFIX}')):
+            found.setdefault(path.stem, path)
+    return found
+
+
+class ScenarioNotFound(HvsaError, FileNotFoundError):
+    """Neither a shipped scenario name nor an existing file."""
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    path = Path(name_or_path)
+    if path.suffix in ('.yaml', '.yml') or path.exists():
+        if not path.is_file():
+            raise ScenarioNotFound(f'scenario file {name_or_path!r} does not exist')
+        return path
+    shipped = shipped_scenarios()
+    if name_or_path in shipped:
+        return shipped[name_or_path]
+    raise ScenarioNotFound(f'unknown scenario {name_or_path!r}; shipped scenarios: '
+                           f'{", ".join(sorted(shipped)) or "none found"}; or give a .yaml path')
+
+
+def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """Load and validate a scenario by shipped name or file path.
+
+    Args:
+        name_or_path: e.g. ``antagonistic_ii`` or ``./my_run.yaml``.
+        overrides: dotted keys replacing values of the file, e.g. ``{'duration': 1.0}``.
+
+    Raises:
+        ScenarioNotFound, ConfigError.
+    """
+    path = resolve_scenario_path(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(path), f'is not valid YAML: {exc}') from None
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), 'must contain a mapping at the top level')
+    for dotted, value in (overrides or {}).items():
+        target = data
+        keys = dotted.split('.')
+        for key in keys[:-1]:
+            target = target.setdefault(key, {})
+            if not isinstance(target, dict):
+                raise ConfigError(dotted, 'cannot override inside a non-mapping value')
+        target[keys[-1]] = value
+    return scenario_from_mapping(data, str(path))
+
+
