@@ -121,14 +121,18 @@ class AntagonisticJointPlant:
         evaluated once.
         """
         u_term = self._b_u @ u
-        b_tau = self._b_tau
-        cache: list[object] = [None, None]
+        b_tau, a_t, b_f_t, c_t = self._b_tau, self._a_t, self._b_f_t, self._c_t
+        k, gamma = self._k, self._gamma
+        cached_t = None
+        cached_input = u_term
 
         def f(t: float, x: FloatArray) -> FloatArray:
-            if cache[0] != t:
-                cache[0] = t
-                cache[1] = u_term + b_tau @ tau_ext(t)
-            return self.derivative_with_input(x, cache[1])  # type: ignore[arg-type]
+            # Same expression as derivative_with_input, inlined: this runs 4x per RK4 step.
+            nonlocal cached_t, cached_input
+            if t != cached_t:
+                cached_t = t
+                cached_input = u_term + b_tau @ tau_ext(t)
+            return x @ a_t + (k * np.expm1(gamma * (x @ c_t))) @ b_f_t + cached_input
 
         return f
 

@@ -120,12 +120,13 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunLog:
     for k in range(steps):
         t = k * period
         reference = timeline.evaluate(t)
+        record = k % every == 0
         try:
-            command = law.compute(t, plant.unpack(x), reference)
+            command = law.compute(t, plant.unpack(x), reference, record)
         except LawDomainError as exc:
             fault = f'law {law.name!r} stopped at t = {t:.6f} s: {exc}'
             break
-        if k % every == 0:
+        if record:
             if not np.isfinite(x).all():
                 fault = f'the plant state became non-finite before t = {t:.6f} s'
                 break

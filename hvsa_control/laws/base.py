@@ -40,11 +40,12 @@ class Command:
 
     Attributes:
         u: motor torques (tendon motor forces f_m of paper 000), N m.
-        diagnostics: values in the order of the law's ``diagnostic_names``.
+        diagnostics: values in the order of the law's ``diagnostic_names``, or None when the
+            caller did not ask for them.
     """
 
     u: FloatArray
-    diagnostics: FloatArray
+    diagnostics: FloatArray | None
 
 
 class Law(Protocol):
@@ -56,8 +57,13 @@ class Law(Protocol):
     def diagnostic_names(self) -> tuple[str, ...]:
         """Names of the entries of Command.diagnostics (e.g. 'z1[0]', 'delta[1]')."""
 
-    def compute(self, t: float, state: MeasuredState, reference: Reference) -> Command:
-        """Motor command for the state measured at time t (s)."""
+    def compute(self, t: float, state: MeasuredState, reference: Reference,
+                diagnostics: bool = True) -> Command:
+        """Motor command for the state measured at time t (s).
+
+        With ``diagnostics=False`` the law may skip work that only the diagnostics need
+        (callers that record at a lower rate than they control ask only when recording).
+        """
 
 
 def ensure_finite(u: FloatArray, law: str) -> FloatArray:

@@ -74,13 +74,14 @@ class IIControl:
     def diagnostic_names(self) -> tuple[str, ...]:
         return self._names
 
-    def compute(self, t: float, state: MeasuredState, reference: Reference) -> Command:
+    def compute(self, t: float, state: MeasuredState, reference: Reference,
+                diagnostics: bool = True) -> Command:
         if not self.gains.use_external_torque:
             reference = Reference(reference.q, reference.pretension, self._zero_tau)
         point = self.manifold.evaluate(state, reference)
         model = self.model
         u = point.f + model.motor_friction * state.theta_d + model.motor_inertia * (
             point.pi3_dd - self.kz1 @ point.z1 - self.kz2 @ point.z2)
-        diagnostics = np.concatenate((point.e, point.z1, point.z2,
-                                      self.manifold.delta(point.z1), point.pi3, point.f_star))
-        return Command(ensure_finite(u, self.name), diagnostics)
+        values = np.concatenate((point.e, point.z1, point.z2, self.manifold.delta(point.z1),
+                                 point.pi3, point.f_star)) if diagnostics else None
+        return Command(ensure_finite(u, self.name), values)

@@ -97,9 +97,11 @@ class OffManifold:
         link[1] = state.qd
         # Tendon force and its rate from the measured state: f = k (e^{gamma x} - 1),
         # f' = k gamma e^{gamma x} x'.
-        growth = np.exp(self._gamma * (state.theta - state.q @ p))
+        q_t = state.q @ p    # P^T q, the link motion seen by each tendon
+        qd_t = state.qd @ p
+        growth = np.exp(self._gamma * (state.theta - q_t))
         forces[0] = self._k * growth - self._k
-        forces[1] = self._kgamma * growth * (state.theta_d - state.qd @ p)
+        forces[1] = self._kgamma * growth * (state.theta_d - qd_t)
         # q'' and q''' of the plant: M q'' = P f + tau_ext, M q''' = P f' + tau_ext'.
         link[2:] = (forces @ self._pt + ref.tau_ext) @ self._m_inv_t
         err = link - r[:4]
@@ -108,8 +110,8 @@ class OffManifold:
         f_star = w_bar @ self._neg_pinv_t + ref.pretension @ self._neg_null_t
         ell, h1, h2 = self._spring.deflection_derivatives(f_star[0])
         f_star_d = f_star[1]
-        pi3 = state.q @ p + ell
-        pi3_d = state.qd @ p + h1 * f_star_d
+        pi3 = q_t + ell
+        pi3_d = qd_t + h1 * f_star_d
         pi3_dd = link[2] @ p + h2 * f_star_d * f_star_d + h1 * f_star[2]
         return ManifoldPoint(err[0], forces[0].copy(), f_star[0], pi3, pi3_dd,
                              state.theta - pi3, state.theta_d - pi3_d)

@@ -91,12 +91,16 @@ class MotorPD:
         return (pt @ r[0] + ell, pt @ r[1] + h1 * f_pre_d,
                 pt @ r[2] + h2 * f_pre_d * f_pre_d - h1 * (null @ wn[2]))
 
-    def compute(self, t: float, state: MeasuredState, reference: Reference) -> Command:
+    def compute(self, t: float, state: MeasuredState, reference: Reference,
+                diagnostics: bool = True) -> Command:
         theta_des, theta_des_d, theta_des_dd = self.setpoint(reference)
         model = self.model
         f_pre = -(model.nullspace @ reference.pretension[0])
         u = (-self.kp @ (state.theta - theta_des) - self.kd @ (state.theta_d - theta_des_d)
              + self._mm @ theta_des_dd + model.motor_friction * state.theta_d + f_pre)
+        u = ensure_finite(u, self.name)
+        if not diagnostics:
+            return Command(u, None)
         try:
             point = self.manifold.evaluate(state, reference)
             z1, z2 = point.z1, point.z2
@@ -104,6 +108,6 @@ class MotorPD:
             # z only describes the PD (paper 000, Fig. 11); where the target dynamics would need
             # a pushing tendon it is undefined, which must not stop the PD itself.
             z1 = z2 = np.full(self.model.n_tendons, np.nan)
-        diagnostics = np.concatenate((state.q - reference.q[0], theta_des, z1, z2,
-                                      self.manifold.delta(z1)))
-        return Command(ensure_finite(u, self.name), diagnostics)
+        values = np.concatenate((state.q - reference.q[0], theta_des, z1, z2,
+                                 self.manifold.delta(z1)))
+        return Command(u, values)

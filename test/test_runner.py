@@ -1,0 +1,116 @@
+"""A shortened closed loop end to end: run, write the bag, read it back, check the physics."""
+
+import json
+from pathlib import Path
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hvsa_control import topics
+from hvsa_control.analysis import compute_metrics, Windows
+from hvsa_control.bagio import BagError, read_bag
+from hvsa_sim.runner import simulate, write_bag
+from hvsa_sim.scenario import load_scenario
+
+REPO = Path(__file__).resolve().parent.parent
+KP = 500.0
+TAU = 1.0
+# Compressed version of the paper-000 timeline: pretension over 0.2 s, the 0.2 rad move in
+# 0.5 s at t = 0.3 s, the filtered 1 N m step at t = 0.9 s, 1.5 s in all.
+SHORT = {
+    'duration': 1.5,
+    'record_period': 1.0e-3,
+    'timeline': [
+        {'at': 0.0, 'pretension': {'value': [7.0710678118654755], 'ramp': 0.2}},
+        {'at': 0.3, 'trajectory': {'goal': [0.2], 'duration': 0.5}},
+        {'at': 0.9, 'external_torque': {'value': [TAU], 'time_constant': 0.01}},
+    ],
+    'analysis': {'tracking_window': [0.3, 0.9], 'settle_window': 0.1,
+                 'force_sample_time': 0.28},
+}
+
+
+@pytest.fixture(scope='module')
+def runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp('runs')
+    bags = {}
+    for law, storage in (('antagonistic_ii', 'mcap'), ('antagonistic_pd', 'sqlite3')):
+        scenario = load_scenario(law, SHORT)
+        log = simulate(scenario)
+        assert log.fault is None
+        bags[law] = (log, write_bag(log, out / law, storage))
+    return bags
+
+
+def test_bag_holds_every_topic_at_the_record_rate(runs):
+    log, path = runs['antagonistic_ii']
+    assert (path / 'metadata.yaml').is_file()
+    bag = read_bag(path)
+    expected = int(round(1.5 / 1e-3))
+    for topic in topics.MESSAGE_TYPES:
+        if topic == topics.TRAJECTORY:
+            continue
+        assert len(bag.topic(topic).t) == expected, topic
+    link = bag.topic(topics.LINK_STATE)
+    np.testing.assert_allclose(np.diff(link.t), 1e-3, atol=1e-9)
+    np.testing.assert_array_equal(link.position[:, 0], log.state[:, 0])
+    assert bag.topic(topics.MOTOR_STATE).names == ['motor_1', 'motor_2']
+    assert json.loads(bag.custom['hvsa.scenario_yaml'])['duration'] == 1.5
+
+
+def test_metrics_follow_the_physics(runs):
+    ii = compute_metrics(read_bag(runs['antagonistic_ii'][1]))
+    pd = compute_metrics(read_bag(runs['antagonistic_pd'][1]))
+    assert ii.law == 'ii' and pd.law == 'motor_pd'
+    # Pretension established before the move: 5 N m per tendon (errata 2).
+    assert ii.tendon_force_at_sample == pytest.approx((5.0, 5.0), rel=0.01)
+    assert pd.tendon_force_at_sample == pytest.approx((5.0, 5.0), rel=0.01)
+    # I&I realises the target impedance: static deflection tau / Kp. 0.5 s after the step the
+    # slow target pole (13.9 1/s) has decayed to about 1e-3 of the step.
+    assert ii.deflection == pytest.approx(TAU / KP, rel=0.01)
+    # The motor PD's stiffness is the motor gain in series with the tendons:
+    # 2 / (1/250 + 1/505) N m/rad for P = [1, -1] and 5 N m per tendon.
+    k_series = 2.0 / (1.0 / 250.0 + 1.0 / 505.0)
+    assert pd.deflection == pytest.approx(TAU / k_series, rel=0.02)
+    assert pd.max_tracking_error > 100.0 * ii.max_tracking_error
+    assert ii.min_tendon_force > -1e-9
+    assert ii.max_abs_delta < 0.0164
+
+
+def test_analysis_windows_come_from_the_bag(runs):
+    bag = read_bag(runs['antagonistic_ii'][1])
+    narrow = compute_metrics(bag, Windows((0.0, 0.3), 0.1, 0.28))
+    assert narrow.max_tracking_error < 1e-9  # nothing moves before the trajectory
+
+
+def test_write_bag_refuses_an_existing_directory(runs, tmp_path):
+    log, _ = runs['antagonistic_ii']
+    (tmp_path / 'taken').mkdir()
+    (tmp_path / 'taken' / 'keep.txt').write_text('mine')
+    with pytest.raises(BagError, match='exists'):
+        write_bag(log, tmp_path / 'taken')
+    assert (tmp_path / 'taken' / 'keep.txt').read_text() == 'mine'
+
+
+def test_read_bag_names_a_missing_metadata_file(tmp_path):
+    with pytest.raises(BagError, match='metadata.yaml'):
+        read_bag(tmp_path)
+
+
+def test_cli_runs_and_analyzes(tmp_path):
+    bag = tmp_path / 'bag'
+    args = [f'--set={k}={json.dumps(v)}' for k, v in SHORT.items()]
+    proc = subprocess.run([sys.executable, '-m', 'hvsa_sim.scenario_cli', 'run',
+                           'antagonistic_ii', '--bag', str(bag), '--quiet', *args],
+                          capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert 'antagonistic_ii' in proc.stdout
+    figure = tmp_path / 'fig.png'
+    proc = subprocess.run([sys.executable, '-m', 'hvsa_control.analyze_cli', str(bag),
+                           '--figure', str(figure), '--markdown', str(tmp_path / 't.md')],
+                          capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert figure.stat().st_size > 10_000
+    assert (tmp_path / 't.md').read_text().startswith('| run |')
