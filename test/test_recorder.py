@@ -1,0 +1,343 @@
+"""Tests of hvsa_recorder: pure helpers, and the real executable as a separate process.
+
+The process-level tests start ``python -m hvsa_control.recorder_node`` on a domain of its own,
+publish numbered JointStates from this process (the number is ``position[0]``), stop the
+recorder with a signal and read the bag back with rosbags' AnyReader, which decodes the
+messages with the definitions stored in the bag -- so a wrong msgdef fails here too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+import signal
+import time
+from typing import Any
+
+from builtin_interfaces.msg import Time
+import pytest
+from rclpy.publisher import Publisher
+from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import QoSProfile
+from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from hvsa_control import topics
+from hvsa_control.errors import ConfigError
+from hvsa_control.recorder_node import output_path
+from hvsa_control.recorder_node import parse_topic_entry
+from hvsa_control.recorder_node import storage_plugin
+from hvsa_control.recorder_node import TopicEntry
+from ros_helpers import claim_domain_id
+from ros_helpers import ros_env
+from ros_helpers import ros_process
+from ros_helpers import RosProcess
+from ros_helpers import RosTestContext
+from ros_helpers import wait_for_subscriptions
+
+MODULE = 'hvsa_control.recorder_node'
+NAMESPACE = '/hvsa'
+#: The two topics the tests publish on, absolute.
+PUBLISHED = (topics.absolute(topics.LINK_STATE), topics.absolute(topics.MOTOR_STATE))
+#: Messages per topic in the clean-stop tests, and their period (s): 300 at 1 kHz.
+COUNT = 300
+PERIOD = 1e-3
+
+
+# ---------------------------------------------------------------------------------------------
+# Pure helpers
+
+
+def test_parse_topic_entry_splits_name_and_type() -> None:
+    assert parse_topic_entry('link/joint_states') == TopicEntry('link/joint_states', None)
+    assert parse_topic_entry(' /clock:rosgraph_msgs/msg/Clock ') == TopicEntry(
+        '/clock', 'rosgraph_msgs/msg/Clock')
+
+
+@pytest.mark.parametrize('entry', ['', ':std_msgs/msg/Empty', '/a:std_msgs/Empty', '/a:'])
+def test_parse_topic_entry_refuses_malformed(entry: str) -> None:
+    with pytest.raises(ConfigError, match='topics'):
+        parse_topic_entry(entry)
+
+
+def test_storage_plugin_names_allowed_values() -> None:
+    allowed = r"storage: got 'foo'; allowed values: 'mcap', 'sqlite3'"
+    with pytest.raises(ConfigError, match=allowed):
+        storage_plugin('foo')
+
+
+def test_output_path_default_and_existing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    path = output_path('', datetime(2024, 5, 6, 7, 8, 9))
+    assert path == tmp_path / 'bags' / 'hvsa_20240506-070809'
+    assert not path.exists()  # only chosen, not created
+    with pytest.raises(ConfigError, match='output'):
+        output_path(str(tmp_path), datetime.now())
+
+
+# ---------------------------------------------------------------------------------------------
+# Process-level
+
+
+@pytest.fixture
+def cwd(tmp_path: Path) -> Path:
+    """Empty working directory for the recorder, to see that nothing is created by mistake."""
+    path = tmp_path / 'cwd'
+    path.mkdir()
+    return path
+
+
+def recorder_args(*params: str) -> list[str]:
+    """``--ros-args`` for the recorder in :data:`NAMESPACE` with ``-p`` for each param."""
+    args = ['--ros-args', '-r', f'__ns:={NAMESPACE}']
+    for param in params:
+        args += ['-p', param]
+    return args
+
+
+def start_and_match(
+    ros: RosTestContext, proc: RosProcess, depth: int = 1000,
+) -> list[Publisher]:
+    """Wait until the recorder subscribed and both ends matched; return one publisher per
+    topic of :data:`PUBLISHED`."""
+    proc.wait_for_log(r'recording \d+ topics', timeout=15)
+    node = ros.create_node('recorder_test_publisher')
+    publishers = [node.create_publisher(JointState, name, QoSProfile(depth=depth))
+                  for name in PUBLISHED]
+    for publisher in publishers:
+        wait_for_subscriptions(publisher, 1, timeout=10)
+    # The writer side may match before the reader side; data sent before the reader matched
+    # could be dropped, so also wait for the recorder's own "matched" report.
+    for name in PUBLISHED:
+        proc.wait_for_log(rf'matched publishers on {name}: 1', timeout=10)
+    return publishers
+
+
+def joint_state(sequence: int, frame: str) -> JointState:
+    """JointState numbered ``sequence`` (in ``position[0]``), stamped with system time."""
+    now = time.time_ns()
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now, 1_000_000_000)
+    msg.header.frame_id = frame
+    msg.name = ['joint_1', 'joint_2']
+    msg.position = [float(sequence), -float(sequence)]
+    msg.velocity = [0.5, 0.25]
+    return msg
+
+
+@dataclass
+class Bag:
+    """What a bag holds, per topic in bag order."""
+
+    sequences: dict[str, list[int]]  # position[0] of each message
+    stamps: dict[str, list[int]]  # bag timestamp of each message (ns)
+    types: dict[str, str]  # pkg/msg/Type
+    digests: dict[str, str]  # RIHS01 type hash
+    message_count: int  # from the metadata
+
+
+def read_bag(path: Path) -> Bag:
+    """Read every message of the bag at ``path``, decoding it with the bag's own definitions."""
+    with AnyReader([path]) as reader:
+        bag = Bag(
+            sequences={c.topic: [] for c in reader.connections},
+            stamps={c.topic: [] for c in reader.connections},
+            types={c.topic: c.msgtype for c in reader.connections},
+            digests={c.topic: c.digest for c in reader.connections},
+            message_count=reader.message_count,
+        )
+        for connection, timestamp, raw in reader.messages():
+            msg: Any = reader.deserialize(raw, connection.msgtype)
+            assert msg.position[1] == -msg.position[0]  # decoded with the right definition
+            bag.sequences[connection.topic].append(int(msg.position[0]))
+            bag.stamps[connection.topic].append(timestamp)
+    return bag
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_records_every_message_and_stops_cleanly(
+    ros_context: RosTestContext, tmp_path: Path, cwd: Path, storage: str, signum: int,
+) -> None:
+    bag = tmp_path / 'bag'
+    with ros_process(MODULE, *recorder_args(f'output:={bag}', f'storage:={storage}'),
+                     env=ros_context.env(), log_path=tmp_path / 'recorder.log', cwd=cwd) as proc:
+        publishers = start_and_match(ros_context, proc)
+        t_first = time.time_ns()
+        start = time.monotonic()
+        for sequence in range(COUNT):
+            for publisher, frame in zip(publishers, ('link', 'motor')):
+                publisher.publish(joint_state(sequence, frame))
+            time.sleep(max(0.0, start + (sequence + 1) * PERIOD - time.monotonic()))
+        assert proc.stop(signum, timeout=15) == 0, proc.log_tail()
+        t_last = time.time_ns()
+        log = proc.log()
+
+    assert (bag / 'metadata.yaml').is_file()
+    assert list(cwd.iterdir()) == []
+    contents = read_bag(bag)
+
+    # Default topic list, resolved in the namespace, with hvsa's types and /clock.
+    expected = {topics.absolute(name, NAMESPACE): t for name, t in topics.MESSAGE_TYPES.items()}
+    expected['/clock'] = 'rosgraph_msgs/msg/Clock'
+    assert contents.types == expected
+    # The stored hash is the one the middleware computed for the publisher's type.
+    info = ros_context.nodes[0].get_publishers_info_by_topic(PUBLISHED[0])
+    assert contents.digests[PUBLISHED[0]] == str(info[0].topic_type_hash)
+
+    for topic in expected:
+        if topic in PUBLISHED:
+            assert sorted(contents.sequences[topic]) == list(range(COUNT)), topic
+            # Stamped with the receive time on the node clock (system time here).
+            assert all(t_first <= t <= t_last for t in contents.stamps[topic]), topic
+        else:
+            assert contents.sequences[topic] == [], topic
+    assert contents.message_count == 2 * COUNT
+    assert f'{signal.Signals(signum).name}: draining' in log
+    assert f'wrote {2 * COUNT} messages' in log
+    for topic in PUBLISHED:
+        assert f'{topic}: {COUNT}' in log
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_sigterm_during_burst_keeps_a_complete_bag(
+    ros_context: RosTestContext, tmp_path: Path, cwd: Path, storage: str,
+) -> None:
+    bag = tmp_path / 'bag'
+    at_signal = 300
+    with ros_process(MODULE, *recorder_args(f'output:={bag}', f'storage:={storage}'),
+                     env=ros_context.env(), log_path=tmp_path / 'recorder.log', cwd=cwd) as proc:
+        publishers = start_and_match(ros_context, proc)
+        start = time.monotonic()
+        sequence = 0
+        # Keep publishing at 1 kHz through the signal until the recorder has exited.
+        while proc.returncode is None and sequence < 10_000:
+            for publisher, frame in zip(publishers, ('link', 'motor')):
+                publisher.publish(joint_state(sequence, frame))
+            sequence += 1
+            if sequence == at_signal:
+                proc.send_signal(signal.SIGTERM)
+            time.sleep(max(0.0, start + sequence * PERIOD - time.monotonic()))
+        assert proc.wait(timeout=15) == 0, proc.log_tail()
+
+    assert (bag / 'metadata.yaml').is_file()
+    contents = read_bag(bag)
+    for topic in PUBLISHED:
+        received = contents.sequences[topic]
+        # No gap and no duplicate, from the first message through at least the signal.
+        assert sorted(received) == list(range(len(received))), topic
+        assert len(received) >= at_signal, topic
+        assert len(received) <= sequence, topic
+    assert contents.message_count == sum(len(contents.sequences[t]) for t in PUBLISHED)
+
+
+def test_sim_time_stamps_and_clock_topic(
+    ros_context: RosTestContext, tmp_path: Path, cwd: Path,
+) -> None:
+    bag = tmp_path / 'bag'
+    # Sim times far from the system clock: 1000 s + k * 0.25 s (ns).
+    sim_times = [1_000_000_000_000 + k * 250_000_000 for k in range(5)]
+    with ros_process(MODULE, *recorder_args(f'output:={bag}', 'use_sim_time:=true'),
+                     env=ros_context.env(), log_path=tmp_path / 'recorder.log', cwd=cwd) as proc:
+        publishers = start_and_match(ros_context, proc)
+        clock = ros_context.nodes[0].create_publisher(Clock, '/clock', QoSProfile(depth=10))
+        wait_for_subscriptions(clock, 2)  # the recorder's time source and its /clock reader
+        proc.wait_for_log(r'matched publishers on /clock: 1', timeout=10)
+        for sequence, sim_time in enumerate(sim_times):
+            sec, nanosec = divmod(sim_time, 1_000_000_000)
+            clock.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+            time.sleep(0.1)  # let the recorder's clock take the new time first
+            publishers[0].publish(joint_state(sequence, 'link'))
+            time.sleep(0.05)
+        assert proc.stop(signal.SIGINT, timeout=15) == 0, proc.log_tail()
+
+    with AnyReader([bag]) as reader:
+        stamps: dict[int, int] = {}
+        clock_stamps: list[int] = []
+        for connection, timestamp, raw in reader.messages():
+            msg: Any = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == '/clock':
+                clock_stamps.append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+            else:
+                stamps[int(msg.position[0])] = timestamp
+    assert clock_stamps == sim_times
+    assert stamps == dict(enumerate(sim_times))
+
+
+def test_best_effort_publisher_is_reported_as_not_recorded(
+    ros_context: RosTestContext, tmp_path: Path, cwd: Path,
+) -> None:
+    with ros_process(MODULE, *recorder_args(f'output:={tmp_path / "bag"}'),
+                     env=ros_context.env(), log_path=tmp_path / 'recorder.log', cwd=cwd) as proc:
+        proc.wait_for_log(r'recording \d+ topics', timeout=15)
+        node = ros_context.create_node('best_effort_publisher')
+        node.create_publisher(JointState, PUBLISHED[0], qos_profile_sensor_data)
+        proc.wait_for_log(rf'publisher on {PUBLISHED[0]} offers QoS incompatible.*RELIABILITY',
+                          timeout=15)
+        assert proc.stop(signal.SIGINT, timeout=15) == 0, proc.log_tail()
+
+
+@pytest.fixture
+def domain_env(tmp_path: Path) -> Iterator[dict[str, str]]:
+    """Child environment on a domain of its own, for tests that need no in-process rclpy."""
+    with claim_domain_id() as domain_id:
+        yield ros_env(domain_id, log_dir=tmp_path / 'ros_log')
+
+
+def run_refused(env: dict[str, str], tmp_path: Path, cwd: Path, *params: str) -> str:
+    """Run the recorder with ``params``, assert exit code 2, return its log."""
+    with ros_process(MODULE, *recorder_args(*params), env=env,
+                     log_path=tmp_path / 'recorder.log', cwd=cwd) as proc:
+        code = proc.wait(timeout=15)
+        log = proc.log()
+    assert code == 2, log
+    return log
+
+
+def test_unknown_storage_is_refused_and_creates_nothing(
+    domain_env: dict[str, str], tmp_path: Path, cwd: Path,
+) -> None:
+    bag = tmp_path / 'bag'
+    log = run_refused(domain_env, tmp_path, cwd, f'output:={bag}', 'storage:=foo')
+    assert 'storage' in log and "'foo'" in log
+    assert "'mcap'" in log and "'sqlite3'" in log
+    assert not bag.exists()
+    assert list(cwd.iterdir()) == []
+
+
+def test_existing_output_is_refused_and_left_untouched(
+    domain_env: dict[str, str], tmp_path: Path, cwd: Path,
+) -> None:
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    (bag / 'keep.txt').write_text('precious\n')
+    log = run_refused(domain_env, tmp_path, cwd, f'output:={bag}')
+    assert 'output' in log and 'exists already' in log
+    assert [p.name for p in bag.iterdir()] == ['keep.txt']
+    assert (bag / 'keep.txt').read_text() == 'precious\n'
+
+
+def test_unknown_topic_without_type_is_refused(
+    domain_env: dict[str, str], tmp_path: Path, cwd: Path,
+) -> None:
+    bag = tmp_path / 'bag'
+    log = run_refused(domain_env, tmp_path, cwd, f'output:={bag}', 'topics:=[not_hvsa]')
+    assert 'topics' in log and '/hvsa/not_hvsa' in log and 'pkg/msg/Type' in log
+    assert not bag.exists()
+
+
+def test_default_output_is_a_timestamped_bag_under_bags(
+    domain_env: dict[str, str], tmp_path: Path, cwd: Path,
+) -> None:
+    with ros_process(MODULE, *recorder_args('storage:=sqlite3'), env=domain_env,
+                     log_path=tmp_path / 'recorder.log', cwd=cwd) as proc:
+        proc.wait_for_log(r'recording \d+ topics', timeout=15)
+        assert proc.stop(signal.SIGINT, timeout=15) == 0, proc.log_tail()
+    (bag,) = (cwd / 'bags').iterdir()
+    assert bag.name.startswith('hvsa_')
+    assert (bag / 'metadata.yaml').is_file()
+    with AnyReader([bag]) as reader:
+        assert reader.message_count == 0
