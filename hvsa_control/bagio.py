@@ -4,9 +4,11 @@ One layout for offline and ROS runs (topics in :mod:`hvsa_control.topics`):
 
 * ``link/joint_states``: position q (rad), velocity qd (rad/s), effort = spring torque on the
   link P f_t (N m);
-* ``motor/joint_states``: theta, theta_d, effort = applied motor torque (N m);
+* ``motor/joint_states``: theta, theta_d, effort = motor torque applied over the control
+  period that ended at the stamp (N m; zero at t = 0);
 * ``spring/torques``: position = tendon elongation (rad), effort = tendon force (N m);
-* ``motor/torque_command``: effort = commanded motor torque (N m);
+* ``motor/torque_command``: effort = motor torque the law commands for the state stamped
+  the same (N m);
 * ``reference``: position / velocity / effort = desired link position, velocity and
   *acceleration* (rad, rad/s, rad/s^2);
 * ``pretension``: Float64MultiArray, w_n (N m);

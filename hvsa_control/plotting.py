@@ -52,8 +52,9 @@ def plot_runs(bags: Sequence[BagData], path: Path | str, title: str = '') -> Pat
             ax_mot.plot(motor.t[:n], sign * ref.position[:n, 0] - motor.position[:n, j],
                         color=c, ls='-' if j == 0 else '--', lw=0.8,
                         label=f'{label}: motor {j + 1}')
-        for j in range(motor.effort.shape[1]):
-            ax_u.plot(motor.t, motor.effort[:, j], color=c, ls='-' if j == 0 else '--',
+        command = bag.series.get(topics.TORQUE_COMMAND, motor)
+        for j in range(command.effort.shape[1]):
+            ax_u.plot(command.t, command.effort[:, j], color=c, ls='-' if j == 0 else '--',
                       lw=0.8, label=f'{label}: u_{j + 1}')
         diag = bag.series.get(topics.DIAGNOSTICS)
         if diag is not None:

@@ -193,6 +193,10 @@ class Channel:
         for segment in self.segments:
             segment.accumulate(t, out)
 
+    def invalidate(self) -> None:
+        """Forget the cached constant part (call after changing ``segments`` directly)."""
+        self._static_key = None
+
     def final_value(self) -> FloatArray:
         value = self.initial.copy()
         for segment in self.segments:
@@ -243,26 +247,3 @@ class Reference:
     q: FloatArray
     pretension: FloatArray
     tau_ext: FloatArray
-
-
-@dataclass
-class ReferenceTimeline:
-    """The three reference channels of a scenario, evaluated together."""
-
-    link: Channel
-    pretension: Channel
-    external_torque: Channel
-
-    def __post_init__(self) -> None:
-        self._reference = Reference(
-            np.zeros((MOVE_ORDER + 1, self.link.size)),
-            np.zeros((3, self.pretension.size)),
-            np.zeros((2, self.external_torque.size)))
-
-    def evaluate(self, t: float) -> Reference:
-        """The reference at t. The returned object is reused by the next call."""
-        ref = self._reference
-        self.link.evaluate(t, ref.q)
-        self.pretension.evaluate(t, ref.pretension)
-        self.external_torque.evaluate(t, ref.tau_ext)
-        return ref

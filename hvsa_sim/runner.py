@@ -21,8 +21,6 @@ import numpy as np
 from hvsa_control import topics
 from hvsa_control.bagio import BagError, RunBagWriter
 from hvsa_control.errors import LawDomainError
-from hvsa_sim.integrator import rk4_step
-from hvsa_sim.plants import AntagonisticJointPlant
 from hvsa_sim.scenario import Scenario
 
 FloatArray = np.ndarray
@@ -36,7 +34,9 @@ class RunLog:
     Attributes (K samples):
         t: sample times, s.
         state: (K, 2n + 2m) stacked q, qd, theta, theta_d.
-        command: (K, m) motor torques applied from that sample on, N m.
+        command: (K, m) motor torques the law computed at that sample, N m.
+        applied: (K, m) motor torques applied over the control period that ended there, N m
+            (what the simulator reports as motor effort; zero at t = 0).
         diagnostics: (K, d) law diagnostics, names in ``diagnostic_names``.
         reference: (K, 3, n) desired link position, velocity, acceleration.
         pretension: (K, p) w_n, N m.
@@ -51,6 +51,7 @@ class RunLog:
     t: FloatArray
     state: FloatArray
     command: FloatArray
+    applied: FloatArray
     diagnostics: FloatArray
     diagnostic_names: tuple[str, ...]
     reference: FloatArray
@@ -83,65 +84,49 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunLog:
         The log; if the law met a state it cannot handle, ``fault`` says so and the log ends
         at the last good sample.
     """
-    plant = AntagonisticJointPlant(scenario.plant.model())
-    law = scenario.build_law()
-    timeline = scenario.reference_timeline()
-    torque_channel = timeline.external_torque
+    sim = scenario.build_simulator()
+    controller = scenario.build_controller()
+    plant = sim.plant
+    law = controller.law
     n, m = plant.n, plant.m
-    steps, every, spc = scenario.control_steps, scenario.record_every, scenario.steps_per_control
-    dt, period = scenario.dt, scenario.control_period
+    steps, every = scenario.control_steps, scenario.record_every
     samples = (steps + every - 1) // every
     names = law.diagnostic_names
     t_log = np.zeros(samples)
     state_log = np.zeros((samples, plant.state_size))
     command_log = np.zeros((samples, m))
+    applied_log = np.zeros((samples, m))
     diag_log = np.zeros((samples, len(names)))
     ref_log = np.zeros((samples, 3, n))
-    pre_log = np.zeros((samples, scenario.plant.model().n_pretension))
+    pre_log = np.zeros((samples, controller.model.n_pretension))
     tau_log = np.zeros((samples, n))
-
-    # The RK4 stages of consecutive steps share times (t + dt/2 twice, t + dt is the next
-    # step's t): keep the last few external torques instead of evaluating them again.
-    tau_cache: dict[float, FloatArray] = {}
-
-    def tau_at(t: float) -> FloatArray:
-        value = tau_cache.get(t)
-        if value is None:
-            if len(tau_cache) > 4:
-                tau_cache.clear()
-            value = tau_cache[t] = torque_channel.evaluate(t)[0].copy()
-        return value
-
-    x = scenario.plant.initial_state()
     fault = None
     recorded = 0
     report_every = max(1, steps // 20)
     start = time.perf_counter()
     for k in range(steps):
-        t = k * period
-        reference = timeline.evaluate(t)
+        t = sim.now
         record = k % every == 0
         try:
-            command = law.compute(t, plant.unpack(x), reference, record)
+            command, reference = controller.compute(t, sim.measured(), record)
         except LawDomainError as exc:
             fault = f'law {law.name!r} stopped at t = {t:.6f} s: {exc}'
             break
         if record:
-            if not np.isfinite(x).all():
+            if not np.isfinite(sim.x).all():
                 fault = f'the plant state became non-finite before t = {t:.6f} s'
                 break
             i = recorded
             t_log[i] = t
-            state_log[i] = x
+            state_log[i] = sim.x
             command_log[i] = command.u
+            applied_log[i] = sim.applied
             diag_log[i] = command.diagnostics
             ref_log[i] = reference.q[:3]
             pre_log[i] = reference.pretension[0]
-            tau_log[i] = reference.tau_ext[0]
+            tau_log[i] = sim.tau_at(t)
             recorded += 1
-        dynamics = plant.dynamics(command.u, tau_at)
-        for j in range(spc):
-            x = rk4_step(dynamics, t + j * dt, x, dt)
+        sim.advance(command.u)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
     wall = time.perf_counter() - start
@@ -151,6 +136,7 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunLog:
     outputs = [plant.outputs(xi) for xi in state_log[sl]]
     return RunLog(
         scenario=scenario, t=t_log[sl], state=state_log[sl], command=command_log[sl],
+        applied=applied_log[sl],
         diagnostics=diag_log[sl], diagnostic_names=names, reference=ref_log[sl],
         pretension=pre_log[sl], external_torque=tau_log[sl],
         elongation=np.array([o.elongation for o in outputs]).reshape(recorded, m),
@@ -192,7 +178,7 @@ def write_bag(log: RunLog, path: Path | str, storage: str = 'mcap',
                 bag.joint_state(topics.LINK_STATE, t, plant.joint_names, q, qd,
                                 log.link_torque[i])
                 bag.joint_state(topics.MOTOR_STATE, t, plant.motor_names, theta, theta_d,
-                                log.command[i])
+                                log.applied[i])
                 bag.joint_state(topics.SPRING_STATE, t, plant.tendon_names, log.elongation[i],
                                 None, log.force[i])
                 bag.joint_state(topics.TORQUE_COMMAND, t, plant.motor_names, None, None,

@@ -20,19 +20,23 @@ Example (``config/scenarios/antagonistic_ii.yaml``)::
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, TYPE_CHECKING
 
 import numpy as np
 import yaml
 
 from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.clock import nanoseconds
+from hvsa_control.controller import Controller
 from hvsa_control.config import load_dataclass
-from hvsa_control.errors import ConfigError, HvsaError
+from hvsa_control.errors import ConfigError, HvsaError, InputError
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import gains_from_mapping, Law
-from hvsa_control.trajectories import Channel, ReferenceTimeline
+from hvsa_control.reference import Waypoint
+
+if TYPE_CHECKING:
+    from hvsa_sim.simulator import Simulator
 
 #: Folder of the scenarios shipped with hvsa (source tree or installed share/hvsa/config).
 SCENARIO_SUFFIX = '.yaml'
@@ -199,6 +203,8 @@ class Scenario:
                 raise ConfigError(key, f'must be > 0 s, got {getattr(self, key)}')
         if not self.name or '/' in self.name:
             raise ConfigError('name', f'must be a non-empty name without "/", got {self.name!r}')
+        nanoseconds('dt', self.dt)
+        nanoseconds('control_period', self.control_period)
         _multiple('control_period', self.control_period, self.dt, 'dt')
         if self.record_period is not None:
             _multiple('record_period', self.record_period, self.control_period,
@@ -228,7 +234,8 @@ class Scenario:
                                       f'must be >= 0 s, got {tc}')
                 self._check_event(f'{key}.external_torque', event.external_torque.value, n,
                                   None, '')
-        self._check_tendons_pull(model)
+        # Applying the timeline refuses one that would make a tendon push (see Controller).
+        self.build_controller()
 
     @staticmethod
     def _check_event(key: str, value: tuple[float, ...], size: int, length: float | None,
@@ -237,25 +244,6 @@ class Scenario:
             raise ConfigError(key, f'needs {size} value(s), got {len(value)}')
         if length is not None and not length > 0.0:
             raise ConfigError(f'{key}.{length_key}', f'must be > 0 s, got {length}')
-
-    def _check_tendons_pull(self, model: AntagonisticJointModel) -> None:
-        """Refuse a timeline whose nominal tendon forces would push (paper 000, Sec. IV.B).
-
-        Along the reference, with the link on its target (e = 0 except the static deflection
-        under tau_ext), the tendons must supply ``f* = P^+ (M r'' - tau_ext) - N(P) w_n``.
-        """
-        timeline = self.reference_timeline()
-        pinv, mass, null = model.coupling_pinv, model.link_inertia, model.nullspace
-        step = self.record_period or self.control_period
-        count = int(round(self.duration / step))
-        for t in np.linspace(0.0, self.duration, min(count, 20000) + 1):
-            ref = timeline.evaluate(float(t))
-            f_star = pinv @ (mass @ ref.q[2] - ref.tau_ext[0]) - null @ ref.pretension[0]
-            if np.any(f_star < -1e-9):
-                raise ConfigError('timeline', f'at t = {t:.4f} s the reference needs tendon '
-                                  f'forces {np.round(f_star, 6).tolist()} N m; a tendon would '
-                                  'push. Raise the pretension before that time or make the '
-                                  'motion / torque smaller.')
 
     @property
     def steps_per_control(self) -> int:
@@ -279,22 +267,54 @@ class Scenario:
         gains = gains_from_mapping(entry.gains_type, self.controller.gains, 'controller.gains')
         return entry.factory(self.controller_model(), gains)
 
-    def reference_timeline(self) -> ReferenceTimeline:
-        """The three reference channels (link, pretension, external torque) of the timeline."""
-        model = self.plant.model()
-        x0 = self.plant.initial_state()
-        link = Channel(x0[:model.n_joints], 4)
-        pretension = Channel(np.zeros(model.n_pretension), 2)
-        torque = Channel(np.zeros(model.n_joints), 1)
-        for event in sorted(self.timeline, key=lambda e: e.at):
-            if event.pretension is not None:
-                pretension.add_move_to(event.at, event.pretension.ramp, event.pretension.value)
-            elif event.trajectory is not None:
-                link.add_move_to(event.at, event.trajectory.duration, event.trajectory.goal)
-            elif event.external_torque is not None:
-                torque.add_step_to(event.at, event.external_torque.time_constant,
-                                   event.external_torque.value)
-        return ReferenceTimeline(link, pretension, torque)
+    @property
+    def dt_ns(self) -> int:
+        return nanoseconds('dt', self.dt)
+
+    @property
+    def period_ns(self) -> int:
+        return nanoseconds('control_period', self.control_period)
+
+    def build_controller(self, with_timeline: bool = True) -> Controller:
+        """The controller side: law, controller model and (optionally) the timeline's setpoints.
+
+        Raises:
+            ConfigError: naming the timeline event that was refused.
+        """
+        controller = Controller(self.build_law(), self.controller_model(),
+                                self.plant.joint_names,
+                                self.plant.initial_state()[:len(self.plant.joint_names)])
+        if not with_timeline:
+            return controller
+        names = self.plant.joint_names
+        for i, event in sorted(enumerate(self.timeline), key=lambda item: item[1].at):
+            try:
+                if event.pretension is not None:
+                    controller.set_pretension(event.at, event.pretension.value,
+                                              event.pretension.ramp)
+                elif event.trajectory is not None:
+                    controller.set_trajectory(event.at, event.at, names, [Waypoint(
+                        event.trajectory.duration, np.array(event.trajectory.goal))])
+                elif event.external_torque is not None:
+                    controller.set_external_torque(event.at, event.at, names,
+                                                   event.external_torque.value,
+                                                   event.external_torque.time_constant)
+            except InputError as exc:
+                raise ConfigError(f'timeline[{i}]', str(exc)) from None
+        return controller
+
+    def build_simulator(self, with_timeline: bool = True) -> 'Simulator':
+        """The simulator side: true plant, initial state and the timeline's disturbances."""
+        from hvsa_sim.plants import AntagonisticJointPlant
+        from hvsa_sim.simulator import Simulator
+        sim = Simulator(AntagonisticJointPlant(self.plant.model()), self.plant.initial_state(),
+                        self.dt_ns, self.period_ns)
+        if with_timeline:
+            for event in sorted(self.timeline, key=lambda e: e.at):
+                if event.external_torque is not None:
+                    sim.set_external_torque(event.at, event.external_torque.time_constant,
+                                            event.external_torque.value)
+        return sim
 
     def to_mapping(self) -> dict[str, Any]:
         """A plain mapping that :func:`scenario_from_mapping` turns back into this scenario."""

@@ -11,7 +11,8 @@ from hvsa_control.laws import law_entry, registered_laws
 from hvsa_control.laws.base import MeasuredState
 from hvsa_control.laws.ii import IIControl, IIGains
 from hvsa_control.laws.motor_pd import MotorPD, MotorPDGains
-from hvsa_control.trajectories import Channel, Reference, ReferenceTimeline
+from hvsa_control.reference import ReferenceGenerator
+from hvsa_control.trajectories import Channel, Reference
 from hvsa_sim.integrator import rk4_step
 from hvsa_sim.plants import AntagonisticJointPlant
 
@@ -36,13 +37,13 @@ def constant_reference(q=0.1, pretension=W_N, tau=0.0):
     return Reference(r, w, t)
 
 
-def moving_timeline():
-    link = Channel(np.array([0.0]), 4)
-    link.add_move_to(0.0, 0.5, [0.2])
-    pretension = Channel(np.array([W_N]), 2)
-    torque = Channel(np.array([0.0]), 1)
-    torque.add_step_to(0.1, 0.01, [1.0])
-    return ReferenceTimeline(link, pretension, torque)
+def moving_timeline(model):
+    """Pretension held at 5 sqrt(2) N m, the 0.2 rad move from t = 0, a torque step at 0.1 s."""
+    generator = ReferenceGenerator(model, np.zeros(1))
+    generator.pretension = Channel(np.array([W_N]), 2)
+    generator.link.move_to(0.0, 0.5, [0.2])
+    generator.set_external_torque(0.1, 0.01, [1.0])
+    return generator
 
 
 def test_nullspace_and_pseudo_inverse_are_the_papers(model):
@@ -91,7 +92,7 @@ def test_ii_off_manifold_dynamics_hold_exactly_along_the_plant(model, t):
     """z1' = z2 and z2' = -Kz1 z1 - Kz2 z2, differentiated along the plant (ERRATA 3, 4)."""
     law = IIControl(model, IIGains())
     plant = AntagonisticJointPlant(model)
-    timeline = moving_timeline()
+    timeline = moving_timeline(model)
     ref = timeline.evaluate(t)
     # A state off the manifold and off the reference, mid-motion and during the torque step.
     state = MeasuredState(ref.q[0] + 0.003, ref.q[1] - 0.01, np.zeros(2), np.zeros(2))
@@ -118,7 +119,7 @@ def test_ii_off_manifold_coordinates_decay_as_designed_during_a_motion(model):
     """Closed loop at a fine sample time: z follows z'' = -Kz1 z - Kz2 z' (linear solution)."""
     law = IIControl(model, IIGains())
     plant = AntagonisticJointPlant(model)
-    timeline = moving_timeline()
+    timeline = moving_timeline(model)
     ref = timeline.evaluate(0.0)
     state = MeasuredState(np.zeros(1), np.zeros(1), np.zeros(2), np.zeros(2))
     pi3 = law.manifold.evaluate(state, ref).pi3

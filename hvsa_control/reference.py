@@ -1,0 +1,328 @@
+"""The reference generator shared by the offline runner and the controller node.
+
+A law needs, at every control instant, the desired link position with four derivatives, the
+pretension with two, and the external-torque estimate with one (paper 000). This module turns
+setpoint *commands* (a trajectory from waypoints, a pretension target with a ramp time, an
+external-torque step with a filter time constant) into those signals. The offline runner and
+the ROS controller feed it the same commands, so a lockstep ROS run sees bit-identical
+references.
+
+Link trajectories are piecewise degree-9 polynomials. Each segment matches position,
+velocity, acceleration, jerk and snap at both ends, so the reference is C^4 everywhere. A new
+trajectory starts from the reference's current value *and derivatives* at its start time
+(blending without a jump); waypoints without velocities get Catmull-Rom-like velocities
+(zero at a local extremum and at the end), accelerations default to zero, and jerk and snap
+are zero at every waypoint. A single waypoint with zero velocity gives the rest-to-rest move of
+:func:`hvsa_control.trajectories.smoothstep9`.
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass
+import math
+from typing import Sequence
+
+import numpy as np
+
+from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.errors import InputError
+from hvsa_control.trajectories import Channel, MOVE_ORDER, Reference
+
+FloatArray = np.ndarray
+_DEGREE = 9
+_COEFFS = _DEGREE + 1
+
+
+def _hermite_inverse() -> FloatArray:
+    """Inverse of the map from polynomial coefficients to end conditions on [0, 1]."""
+    rows = []
+    for u in (0.0, 1.0):
+        for k in range(MOVE_ORDER + 1):
+            row = np.zeros(_COEFFS)
+            for j in range(k, _COEFFS):
+                row[j] = math.perm(j, k) * (u ** (j - k) if j > k else 1.0)
+            rows.append(row)
+    return np.linalg.inv(np.array(rows))
+
+
+_HERMITE_INV = _hermite_inverse()
+#: _DERIV[k, j, i]: coefficient of u^i in the k-th derivative of u^j.
+_DERIV = np.zeros((MOVE_ORDER + 1, _COEFFS, _COEFFS))
+for _k in range(MOVE_ORDER + 1):
+    for _j in range(_k, _COEFFS):
+        _DERIV[_k, _j, _j - _k] = math.perm(_j, _k)
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """A point of a trajectory.
+
+    Attributes:
+        time: seconds after the trajectory's start (> 0, strictly increasing).
+        position: rad per joint.
+        velocity: rad/s per joint, or None to let the generator choose.
+        acceleration: rad/s^2 per joint, or None for zero.
+    """
+
+    time: float
+    position: FloatArray
+    velocity: FloatArray | None = None
+    acceleration: FloatArray | None = None
+
+
+class _Segment:
+    """Degree-9 polynomial on [t0, t1] matching 5 derivatives at both ends."""
+
+    __slots__ = ('t0', 't1', '_inv_duration', '_table')
+
+    def __init__(self, t0: float, t1: float, start: FloatArray, end: FloatArray) -> None:
+        # start, end: (5, n) value and derivatives in physical time.
+        self.t0 = t0
+        self.t1 = t1
+        duration = t1 - t0
+        self._inv_duration = 1.0 / duration
+        scale = duration ** np.arange(MOVE_ORDER + 1)[:, None]
+        conditions = np.concatenate((start * scale, end * scale))  # (10, n) in u = (t-t0)/T
+        coeffs = _HERMITE_INV @ conditions                          # (10, n)
+        inv_scale = (1.0 / duration) ** np.arange(MOVE_ORDER + 1)
+        # table[k, :, i] multiplies u^i in the k-th time derivative.
+        self._table = np.einsum('kji,jn->kni', _DERIV, coeffs) * inv_scale[:, None, None]
+
+    def evaluate(self, t: float, out: FloatArray) -> None:
+        u = (t - self.t0) * self._inv_duration
+        np.matmul(self._table, u ** _POWERS, out=out)
+
+
+_POWERS = np.arange(_COEFFS, dtype=float)
+
+
+class LinkTrajectory:
+    """Desired link position and four derivatives from waypoint commands.
+
+    Args:
+        initial: position held before any trajectory, rad per joint.
+    """
+
+    def __init__(self, initial: FloatArray) -> None:
+        self.n = int(np.asarray(initial).size)
+        self._segments: list[_Segment] = []
+        self._starts: list[float] = []
+        self._initial = np.zeros((MOVE_ORDER + 1, self.n))
+        self._initial[0] = initial
+        self._rest = self._initial.copy()
+
+    @property
+    def end_time(self) -> float:
+        """When the last segment ends (0 when nothing was commanded)."""
+        return self._segments[-1].t1 if self._segments else 0.0
+
+    def evaluate(self, t: float, out: FloatArray) -> FloatArray:
+        """Fill ``out`` (5, n) with the reference at t and return it."""
+        segments = self._segments
+        if not segments or t >= segments[-1].t1:
+            out[...] = self._rest
+        elif t < segments[0].t0:
+            out[...] = self._initial
+        else:
+            segments[bisect.bisect_right(self._starts, t) - 1].evaluate(t, out)
+        return out
+
+    def set(self, start: float, waypoints: Sequence[Waypoint]) -> None:
+        """Replace the trajectory from ``start`` (s) on with one through ``waypoints``.
+
+        The new trajectory leaves from the current reference at ``start`` with all its
+        derivatives, so the reference stays C^4 through the change.
+
+        Raises:
+            InputError: empty, non-finite, wrongly sized, non-increasing, or not ending at
+                rest; nothing changes then.
+        """
+        validate_waypoints(waypoints, self.n)
+        first = self.evaluate(start, np.zeros((MOVE_ORDER + 1, self.n)))
+        knot_times = [start] + [start + w.time for w in waypoints]
+        positions = [first[0]] + [np.asarray(w.position, dtype=float) for w in waypoints]
+        states = [first]
+        for i, w in enumerate(waypoints, 1):
+            state = np.zeros((MOVE_ORDER + 1, self.n))
+            state[0] = positions[i]
+            if w.velocity is not None:
+                state[1] = w.velocity
+            elif i < len(waypoints):
+                state[1] = _chosen_velocity(positions[i - 1:i + 2], knot_times[i - 1:i + 2])
+            if w.acceleration is not None:
+                state[2] = w.acceleration
+            states.append(state)
+        kept = self._segments[:bisect.bisect_left(self._starts, start)]
+        if kept and kept[-1].t1 > start:
+            kept[-1].t1 = start  # the running segment ends where the new one begins
+        kept += [_Segment(knot_times[i], knot_times[i + 1], states[i], states[i + 1])
+                 for i in range(len(waypoints))]
+        self._segments = kept
+        self._starts = [s.t0 for s in kept]
+        self._rest = np.zeros((MOVE_ORDER + 1, self.n))
+        self._rest[0] = states[-1][0]
+
+    def snapshot(self) -> tuple[object, ...]:
+        """Everything :meth:`set` changes, for :meth:`restore`."""
+        return (list(self._segments), [s.t1 for s in self._segments], self._rest.copy())
+
+    def restore(self, saved: tuple[object, ...]) -> None:
+        segments, ends, rest = saved
+        for segment, t1 in zip(segments, ends):  # type: ignore[call-overload]
+            segment.t1 = t1
+        self._segments = list(segments)  # type: ignore[call-overload]
+        self._starts = [s.t0 for s in self._segments]
+        self._rest = rest  # type: ignore[assignment]
+
+    def move_to(self, start: float, duration: float, goal: Sequence[float]) -> None:
+        """Rest-to-rest move to ``goal`` (rad) over ``duration`` seconds from ``start``."""
+        self.set(start, [Waypoint(duration, np.asarray(goal, dtype=float))])
+
+
+def _chosen_velocity(p: Sequence[FloatArray], t: Sequence[float]) -> FloatArray:
+    """Velocity at the middle of three knots: mean secant slope, zero at an extremum."""
+    before = (p[1] - p[0]) / (t[1] - t[0])
+    after = (p[2] - p[1]) / (t[2] - t[1])
+    return np.where(before * after > 0.0, 0.5 * (before + after), 0.0)
+
+
+def validate_waypoints(waypoints: Sequence[Waypoint], n: int) -> None:
+    """Raise InputError naming what is wrong with a list of waypoints."""
+    if not waypoints:
+        raise InputError('a trajectory needs at least one point')
+    last = 0.0
+    for i, w in enumerate(waypoints):
+        if not (math.isfinite(w.time) and w.time > last):
+            raise InputError(f'point {i}: time_from_start {w.time} s must be finite and '
+                             f'strictly greater than {last} s (the previous point, or the start)')
+        last = w.time
+        if w.position is None:
+            raise InputError(f'point {i}: positions are required')
+        for name in ('position', 'velocity', 'acceleration'):
+            value = getattr(w, name)
+            if value is None:
+                continue
+            arr = np.asarray(value, dtype=float)
+            if arr.shape != (n,):
+                raise InputError(f'point {i}: {name} needs {n} values (one per joint), got '
+                                 f'{arr.size}')
+            if not np.isfinite(arr).all():
+                raise InputError(f'point {i}: {name} must be finite, got {arr.tolist()}')
+    final = waypoints[-1]
+    for name in ('velocity', 'acceleration'):
+        value = getattr(final, name)
+        if value is not None and np.any(np.asarray(value, dtype=float) != 0.0):
+            raise InputError(f'the last point must be at rest ({name} zero or left out), got '
+                             f'{np.asarray(value).tolist()}; the reference holds it afterwards')
+
+
+def nominal_tendon_forces(model: AntagonisticJointModel, reference: Reference) -> FloatArray:
+    """Tendon forces the reference needs with the link on it (paper 000, Sec. IV.B).
+
+    ``f* = P^+ (M r'' - tau_ext) - N(P) w_n``: the target dynamics with e = 0, plus the static
+    deflection that carries tau_ext. A negative entry means that tendon would have to push.
+    """
+    return (model.coupling_pinv @ (model.link_inertia @ reference.q[2] - reference.tau_ext[0])
+            - model.nullspace @ reference.pretension[0])
+
+
+class ReferenceGenerator:
+    """Link trajectory, pretension and external-torque estimate, evaluated together.
+
+    Commands are checked before they take effect; a refused command raises InputError and
+    leaves the previous reference in force.
+
+    Args:
+        model: the controller's model (sizes and the pulling check).
+        initial_position: link position held before any trajectory, rad.
+    """
+
+    def __init__(self, model: AntagonisticJointModel, initial_position: FloatArray) -> None:
+        self.model = model
+        self.link = LinkTrajectory(np.asarray(initial_position, dtype=float))
+        self.pretension = Channel(np.zeros(model.n_pretension), 2)
+        self.external_torque = Channel(np.zeros(model.n_joints), 1)
+        self._ref = Reference(np.zeros((MOVE_ORDER + 1, model.n_joints)),
+                              np.zeros((3, model.n_pretension)), np.zeros((2, model.n_joints)))
+
+    def evaluate(self, t: float) -> Reference:
+        """The reference at t (s). The returned object is reused by the next call."""
+        ref = self._ref
+        self.link.evaluate(t, ref.q)
+        self.pretension.evaluate(t, ref.pretension)
+        self.external_torque.evaluate(t, ref.tau_ext)
+        return ref
+
+    def set_trajectory(self, start: float, waypoints: Sequence[Waypoint],
+                       check_from: float | None = None) -> None:
+        """Replace the link trajectory from ``start`` (s); see :meth:`LinkTrajectory.set`."""
+        saved = self.link.snapshot()
+        self.link.set(start, waypoints)
+        self._commit_or_restore(check_from if check_from is not None else start,
+                                lambda: self.link.restore(saved))
+
+    def set_pretension(self, start: float, ramp: float, value: Sequence[float]) -> None:
+        """Ramp the pretension w_n (N m) to ``value`` over ``ramp`` s from ``start`` (s)."""
+        target = _checked_vector('pretension', value, self.model.n_pretension)
+        if (target < 0.0).any():
+            raise InputError(f'pretension must be >= 0 N m (a negative one makes the tendons '
+                             f'push), got {target.tolist()}')
+        if not (math.isfinite(ramp) and ramp > 0.0):
+            raise InputError(f'pretension ramp time must be > 0 s, got {ramp}')
+        self.pretension.add_move_to(start, ramp, target)
+        self._commit_or_restore(start, self._pop(self.pretension))
+
+    def set_external_torque(self, start: float, time_constant: float,
+                            value: Sequence[float]) -> None:
+        """Step the external-torque estimate to ``value`` (N m) through a first-order lag."""
+        target = _checked_vector('external torque', value, self.model.n_joints)
+        if not (math.isfinite(time_constant) and time_constant >= 0.0):
+            raise InputError(f'time constant must be >= 0 s, got {time_constant}')
+        self.external_torque.add_step_to(start, time_constant, target)
+        self._commit_or_restore(start, self._pop(self.external_torque))
+
+    @staticmethod
+    def _pop(channel: Channel):  # type: ignore[no-untyped-def]
+        def undo() -> None:
+            channel.segments.pop()
+            channel.invalidate()
+        return undo
+
+    def _commit_or_restore(self, t_from: float, undo) -> None:  # type: ignore[no-untyped-def]
+        try:
+            self.check_tendons_pull(t_from)
+        except InputError:
+            undo()
+            raise
+
+    def horizon(self) -> float:
+        """Time after which nothing commanded so far changes any more, s."""
+        ends = [self.link.end_time]
+        for channel in (self.pretension, self.external_torque):
+            for segment in channel.segments:
+                ends.append(segment.t0 + getattr(segment, 'duration', 0.0)
+                            + 10.0 * getattr(segment, 'tau', 0.0))
+        return max(ends)
+
+    def check_tendons_pull(self, t_from: float, step: float = 1e-3,
+                           max_samples: int = 20000) -> None:
+        """Refuse (InputError) a commanded future in which a tendon would have to push."""
+        end = max(self.horizon(), t_from)
+        count = min(max_samples, int(math.ceil((end - t_from) / step)) + 1)
+        for t in np.linspace(t_from, end, max(count, 1)):
+            f_star = nominal_tendon_forces(self.model, self.evaluate(float(t)))
+            if (f_star < -1e-9).any():
+                raise InputError(
+                    f'at t = {t:.4f} s the reference needs tendon forces '
+                    f'{np.round(f_star, 6).tolist()} N m; a tendon would push. Raise the '
+                    'pretension first, or command a slower motion or a smaller torque.')
+
+
+def _checked_vector(name: str, value: Sequence[float], size: int) -> FloatArray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size != size:
+        raise InputError(f'{name} needs {size} value(s), got {arr.size}')
+    if not np.isfinite(arr).all():
+        raise InputError(f'{name} must be finite, got {arr.tolist()}')
+    return arr
