@@ -149,7 +149,10 @@ class TorqueEvent:
 
 @dataclass(frozen=True)
 class TimelineEvent:
-    """One reference change at time ``at``: exactly one of the three kinds."""
+    """One reference change at time ``at``: exactly one of the three kinds.
+
+    An event after the end of the run never happens (a shortened run keeps its file).
+    """
 
     at: float                                   # s
     pretension: PretensionEvent | None = None
@@ -214,9 +217,6 @@ class Scenario:
         n, p = model.n_joints, model.n_pretension
         for i, event in enumerate(self.timeline):
             key = f'timeline[{i}]'
-            if event.at > self.duration:
-                raise ConfigError(f'{key}.at', f'{event.at} s is after the end of the run '
-                                  f'({self.duration} s)')
             if event.pretension is not None:
                 self._check_event(f'{key}.pretension', event.pretension.value, p,
                                   event.pretension.ramp, 'ramp')

@@ -1,0 +1,380 @@
+"""``hvsa_controller``: a registered control law as a ROS 2 node (an adapter over Controller).
+
+Subscribes (relative names; QoS in :mod:`hvsa_control.ros_io`):
+
+* ``link/joint_states`` and ``motor/joint_states``: the law runs once both have arrived with the
+  same stamp, and its command carries that stamp;
+* ``trajectory`` (trajectory_msgs/JointTrajectory): desired link positions. header.stamp is the
+  start (zero or past: now); points need positions, strictly increasing time_from_start,
+  optional velocities / accelerations, and must end at rest. The reference is a C^4 spline that
+  leaves from the current reference without a jump (:mod:`hvsa_control.reference`);
+* ``pretension`` (std_msgs/Float64MultiArray, one value per null-space direction: one for the
+  antagonistic joint), ramped over ``pretension_ramp_time``;
+* ``external_torque`` (JointState effort per link joint, stamped like ``trajectory``): the
+  external-torque estimate for laws that use it, filtered with
+  ``external_torque_time_constant``.
+
+Publishes ``motor/torque_command`` for every state, and ``reference`` and
+``controller/diagnostics`` every ``diagnostics_period``. The diagnostics carry the law's named
+values plus the input counters (``refused_inputs``, ``refused_states``, ``saturated``).
+
+Every input is checked before use (names and sizes against the configured robot, finite
+values, increasing times, a pretension and motion that keep the tendons pulling); a refused
+one is logged with its reason and counted, and the last valid reference stays in force. With
+``use_sim_time`` the node commands nothing until simulated time has started (a /clock message
+arrived).
+
+Parameters: ``scenario`` and ``law`` (read-only) select the robot, the controller model and the
+law; ``gains.<name>`` hold the law's gains (scalar, diagonal or row-major matrix as a double
+array) and may change at runtime, unless the new law would be invalid or would change the
+motor torque at the current state by more than ``max_gain_change_jump`` N m at once.
+
+Exit codes: 0 on shutdown, 2 when a parameter or the scenario is refused (nothing starts).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from hvsa_control import topics
+from hvsa_control.clock import nanoseconds, seconds
+from hvsa_control.errors import ConfigError, HvsaError, InputError, LawDomainError
+from hvsa_control.laws import law_entry
+from hvsa_control.laws.base import MeasuredState
+from hvsa_control.reference import Waypoint
+from hvsa_control.ros_io import CLOCK, joint_state, NameOrder, SETPOINT, stamp_ns, STREAM
+
+
+def _range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+def _gain_value(value: Any) -> Any:
+    """A gain as a ROS parameter value: bool, or a flat double array."""
+    if isinstance(value, bool):
+        return value
+    return [float(v) for v in np.asarray(value, dtype=float).reshape(-1)]
+
+
+def _gain_from_param(value: Any, size: int) -> Any:
+    """Back from a flat array: 1 -> scalar, size -> diagonal, size^2 -> row-major matrix."""
+    if isinstance(value, bool):
+        return value
+    arr = np.asarray(value, dtype=float)
+    if arr.size == size * size and size > 1:
+        return arr.reshape(size, size).tolist()
+    if arr.size == 1:
+        return float(arr[0])
+    return arr.tolist()
+
+
+class ControllerNode(Node):
+    """The controller node. Raises HvsaError (exit 2) on a refused configuration."""
+
+    def __init__(self) -> None:
+        super().__init__('hvsa_controller')
+        name = self._declare('scenario', 'antagonistic_ii',
+                             'shipped scenario name or path of a scenario file', read_only=True)
+        base = _load(name)
+        law_name = self._declare('law', base.controller.law, 'registered law to run',
+                                 read_only=True)
+        self.entry = _entry(law_name)
+        gains = dict(base.controller.gains) if law_name == base.controller.law else {}
+        defaults = {f.name: gains.get(f.name, f.default)
+                    for f in dataclasses.fields(self.entry.gains_type)}
+        self.gain_params: dict[str, Any] = {}
+        for key, default in defaults.items():
+            self.gain_params[key] = self._declare(
+                f'gains.{key}', _gain_value(default),
+                f'gain {key} of law {law_name} (scalar, diagonal or row-major matrix)')
+        self.scenario = base
+        self.model = base.controller_model()
+        self.controller = base.build_controller(with_timeline=False)
+        self.controller.law = self._build_law(self.gain_params)
+        ramp = next((e.pretension.ramp for e in sorted(base.timeline, key=lambda e: e.at)
+                     if e.pretension is not None), 1.0)
+        tc = next((e.external_torque.time_constant for e in sorted(
+            base.timeline, key=lambda e: e.at) if e.external_torque is not None), 0.0)
+        self.controller.pretension_ramp = self._declare(
+            'pretension_ramp_time', ramp, 's; ramp of a pretension change',
+            limits=_range(1e-3, 600.0))
+        self.controller.torque_time_constant = self._declare(
+            'external_torque_time_constant', tc, 's; filter of external-torque steps',
+            limits=_range(0.0, 10.0))
+        self.torque_limit = self._declare(
+            'torque_limit', 0.0, 'N m; |command| is clipped to this (0: no limit)',
+            limits=_range(0.0, 1e5))
+        self.max_jump = self._declare(
+            'max_gain_change_jump', 1.0, 'N m; a gain change that moves the command by more '
+            'than this at the current state is refused', limits=_range(0.0, 1e5))
+        period = self._declare('diagnostics_period', base.record_period or base.control_period,
+                               's; period of reference and diagnostics', read_only=True,
+                               limits=_range(1e-6, 10.0))
+        self.diag_period_ns = nanoseconds('diagnostics_period', period)
+        self.add_on_set_parameters_callback(self._on_set)
+
+        plant = base.plant
+        self.link_order = NameOrder(plant.joint_names, 'link joint')
+        self.motor_order = NameOrder(plant.motor_names, 'motor')
+        self.joint_names, self.motor_names = list(plant.joint_names), list(plant.motor_names)
+        self.n, self.m = len(self.joint_names), len(self.motor_names)
+        self.link: tuple[int, np.ndarray, np.ndarray] | None = None
+        self.motor: tuple[int, np.ndarray, np.ndarray] | None = None
+        self.last_state: MeasuredState | None = None
+        self.now = 0.0
+        self.refused_states = 0
+        self.saturated = 0
+        self.faults = 0
+        self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.clock_started = not self.use_sim_time
+
+        self.pub_command = self.create_publisher(JointState, topics.TORQUE_COMMAND, STREAM)
+        self.pub_reference = self.create_publisher(JointState, topics.REFERENCE, STREAM)
+        self.pub_diag = self.create_publisher(JointState, topics.DIAGNOSTICS, STREAM)
+        self.create_subscription(JointState, topics.LINK_STATE, self._on_link, STREAM)
+        self.create_subscription(JointState, topics.MOTOR_STATE, self._on_motor, STREAM)
+        self.create_subscription(JointTrajectory, topics.TRAJECTORY, self._on_trajectory,
+                                 SETPOINT)
+        self.create_subscription(Float64MultiArray, topics.PRETENSION, self._on_pretension,
+                                 SETPOINT)
+        self.create_subscription(JointState, topics.EXTERNAL_TORQUE, self._on_torque, SETPOINT)
+        if self.use_sim_time:
+            self.create_subscription(Clock, '/clock', self._on_clock, CLOCK)
+        self.diag_names = list(self.controller.law.diagnostic_names) + [
+            'refused_inputs', 'refused_states', 'saturated']
+        self.get_logger().info(f'law {law_name} on {base.name} ({self.entry.summary}); '
+                               f'use_sim_time {self.use_sim_time}')
+
+    # -- configuration -------------------------------------------------------------------
+
+    def _declare(self, name: str, default: Any, description: str, read_only: bool = False,
+                 limits: list[FloatingPointRange] | None = None) -> Any:
+        descriptor = ParameterDescriptor(description=description, read_only=read_only,
+                                         floating_point_range=limits or [])
+        try:
+            return self.declare_parameter(name, default, descriptor).value
+        except Exception as exc:  # noqa: BLE001  (rclpy raises several types for bad values)
+            raise HvsaError(f'{name}: {exc}') from None
+
+    def _build_law(self, params: dict[str, Any]) -> Any:
+        n, m = self.model.n_joints, self.model.n_tendons
+        sizes = {'kp': n, 'kd': n, 'kz1': m, 'kz2': m}
+        if self.entry.name == 'motor_pd':
+            sizes = {'kp': m, 'kd': m}
+        values = {k: _gain_from_param(v, sizes.get(k, 1)) for k, v in params.items()}
+        try:
+            return self.entry.factory(self.model, self.entry.gains_type(**values))
+        except (ConfigError, TypeError) as exc:
+            raise HvsaError(f'gains: {exc}') from None
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        gains = dict(self.gain_params)
+        changed = False
+        for p in params:
+            if p.name.startswith('gains.'):
+                gains[p.name[len('gains.'):]] = p.value
+                changed = True
+        if changed:
+            try:
+                law = self._build_law(gains)
+            except HvsaError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            jump = self._command_jump(law)
+            if jump > self.max_jump:
+                return SetParametersResult(successful=False, reason=(
+                    f'the new gains would change the motor torque by {jump:.3g} N m at once '
+                    f'at the current state (max_gain_change_jump = {self.max_jump} N m); '
+                    'change them in smaller steps'))
+            self.gain_params = gains
+            self.controller.law = law
+            self.get_logger().info(f'gains changed: {gains}')
+        for p in params:
+            if p.name == 'pretension_ramp_time':
+                self.controller.pretension_ramp = p.value
+            elif p.name == 'external_torque_time_constant':
+                self.controller.torque_time_constant = p.value
+            elif p.name == 'torque_limit':
+                self.torque_limit = p.value
+            elif p.name == 'max_gain_change_jump':
+                self.max_jump = p.value
+        return SetParametersResult(successful=True)
+
+    def _command_jump(self, law: Any) -> float:
+        if self.last_state is None:
+            return 0.0
+        try:
+            ref = self.controller.reference.evaluate(self.now)
+            old = self.controller.law.compute(self.now, self.last_state, ref, False).u
+            new = law.compute(self.now, self.last_state, ref, False).u
+        except LawDomainError:
+            return float('inf')
+        return float(np.max(np.abs(new - old)))
+
+    # -- inputs --------------------------------------------------------------------------
+
+    def _refuse(self, what: str, exc: Exception) -> None:
+        self.get_logger().warning(
+            f'{what} refused ({self.controller.counters.total_refused} input(s) refused so '
+            f'far); the last valid reference stays: {exc}')
+
+    def _on_clock(self, msg: Clock) -> None:
+        self.clock_started = True
+
+    def _start_time(self, stamp: Any) -> float:
+        return seconds(stamp_ns(stamp))
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            waypoints = []
+            for i, point in enumerate(msg.points):
+                waypoints.append(Waypoint(
+                    seconds(stamp_ns(point.time_from_start)), np.asarray(point.positions),
+                    np.asarray(point.velocities) if len(point.velocities) else None,
+                    np.asarray(point.accelerations) if len(point.accelerations) else None))
+                if not len(point.positions):
+                    raise InputError(f'point {i}: positions are required')
+            self.controller.set_trajectory(self.now, self._start_time(msg.header.stamp),
+                                           list(msg.joint_names), waypoints)
+        except InputError as exc:
+            self._refuse('trajectory', exc)
+            return
+        self.get_logger().info(f'trajectory with {len(waypoints)} point(s) accepted, start '
+                               f't = {max(self._start_time(msg.header.stamp), self.now):.4f} s')
+
+    def _on_pretension(self, msg: Float64MultiArray) -> None:
+        try:
+            self.controller.set_pretension(self.now, list(msg.data))
+        except InputError as exc:
+            self._refuse('pretension', exc)
+            return
+        self.get_logger().info(f'pretension to {list(msg.data)} N m over '
+                               f'{self.controller.pretension_ramp} s from t = {self.now:.4f} s')
+
+    def _on_torque(self, msg: JointState) -> None:
+        try:
+            self.controller.set_external_torque(self.now, self._start_time(msg.header.stamp),
+                                                list(msg.name), list(msg.effort))
+        except InputError as exc:
+            self._refuse('external_torque', exc)
+
+    # -- control -------------------------------------------------------------------------
+
+    def _on_link(self, msg: JointState) -> None:
+        try:
+            index = self.link_order.index(msg.name)
+            self.link = (stamp_ns(msg.header.stamp),
+                         self.link_order.field(msg.position, index, 'position'),
+                         self.link_order.field(msg.velocity, index, 'velocity'))
+        except InputError as exc:
+            self._refuse_state('link/joint_states', exc)
+            return
+        self._maybe_control()
+
+    def _on_motor(self, msg: JointState) -> None:
+        try:
+            index = self.motor_order.index(msg.name)
+            self.motor = (stamp_ns(msg.header.stamp),
+                          self.motor_order.field(msg.position, index, 'position'),
+                          self.motor_order.field(msg.velocity, index, 'velocity'))
+        except InputError as exc:
+            self._refuse_state('motor/joint_states', exc)
+            return
+        self._maybe_control()
+
+    def _refuse_state(self, what: str, exc: Exception) -> None:
+        self.refused_states += 1
+        self.get_logger().warning(f'{what} refused ({self.refused_states} so far), no command '
+                                  f'for it: {exc}')
+
+    def _maybe_control(self) -> None:
+        link, motor = self.link, self.motor
+        if link is None or motor is None or link[0] != motor[0]:
+            return
+        if not self.clock_started:
+            return  # simulated time has not started: command nothing
+        ns = link[0]
+        self.link = self.motor = None
+        t = seconds(ns)
+        self.now = t
+        state = MeasuredState(link[1], link[2], motor[1], motor[2])
+        self.last_state = state
+        record = ns % self.diag_period_ns == 0
+        try:
+            command, reference = self.controller.compute(t, state, record)
+        except LawDomainError as exc:
+            self.faults += 1
+            self.get_logger().error(f'no command at t = {t:.6f} s: {exc}')
+            return
+        u = command.u
+        if self.torque_limit > 0.0 and np.any(np.abs(u) > self.torque_limit):
+            self.saturated += 1
+            u = np.clip(u, -self.torque_limit, self.torque_limit)
+        self.pub_command.publish(joint_state(ns, self.motor_names, effort=u))
+        if record:
+            self.pub_reference.publish(joint_state(ns, self.joint_names, reference.q[0],
+                                                   reference.q[1], reference.q[2]))
+            counters = np.array([self.controller.counters.total_refused, self.refused_states,
+                                 self.saturated], dtype=float)
+            self.pub_diag.publish(joint_state(ns, self.diag_names, np.concatenate(
+                (command.diagnostics, counters))))
+
+
+def make_executor() -> Any:
+    """rclpy's EventsExecutor (about 3x less CPU per message here), else the default one."""
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    except Exception:  # noqa: BLE001  (an rclpy build without it)
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+
+
+def _load(name: str) -> Any:
+    from hvsa_sim.scenario import load_scenario
+    return load_scenario(name)
+
+
+def _entry(name: str) -> Any:
+    try:
+        return law_entry(name)
+    except ConfigError as exc:
+        raise HvsaError(str(exc)) from None
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = ControllerNode()
+        except HvsaError as exc:
+            print(f'hvsa_controller: error: {exc}', file=sys.stderr)
+            return 2
+        executor = make_executor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,382 @@
+"""``hvsa_sim``: the plant of a scenario as a ROS 2 node (an adapter over hvsa_sim.simulator).
+
+Publishes (relative names; QoS in :mod:`hvsa_control.ros_io`):
+
+* ``link/joint_states``, ``motor/joint_states`` every control period, stamped with the
+  simulated time of the state; motor effort is the torque applied over the period that ended
+  there;
+* ``spring/torques`` (position = tendon elongation, effort = tendon force) and ``/clock``
+  every ``publish_period``.
+
+Subscribes ``motor/torque_command`` (JointState, stamped, names = motor names, effort = torque)
+and ``external_torque`` (JointState, effort per link joint; header.stamp = when the step
+starts, zero or past = now; filtered with ``external_torque_time_constant``).
+
+Modes:
+
+* ``lockstep``: deterministic co-simulation. The node publishes the state for step k and waits
+  for the command stamped with that state's time before it integrates the next control period.
+  It starts once ``min_subscribers`` readers of both state topics and a writer of
+  ``motor/torque_command`` are matched. No valid command within ``lockstep_timeout`` (wall
+  seconds) stops the simulation with a fault message naming the time and the state it stopped
+  in (that state was published, so a recorder has it); the process exits 1.
+* ``realtime``: steps on the wall clock with the latest command (received during the previous
+  period: one period of delay, as on a real sampled system). A command older than
+  ``command_timeout`` (simulated seconds) is counted, warned about and replaced by
+  ``stale_command_policy`` (``zero``: no motor torque; ``hold``: keep the last torque).
+
+Exit codes: 0 at the end of ``duration``, 1 on a fault, 2 when a parameter or the scenario is
+refused (nothing starts).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+import statistics
+import sys
+import threading
+import time
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from hvsa_control import topics
+from hvsa_control.clock import nanoseconds, seconds
+from hvsa_control.errors import HvsaError, InputError
+from hvsa_control.ros_io import CLOCK, joint_state, NameOrder, SETPOINT, stamp, stamp_ns
+from hvsa_control.ros_io import STREAM
+from hvsa_sim.scenario import load_scenario, Scenario
+
+MODES = ('lockstep', 'realtime')
+POLICIES = ('zero', 'hold')
+PLANT_VECTORS = ('motor_inertia', 'tendon_stiffness', 'tendon_gamma', 'motor_friction')
+
+
+def _range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class SimNode(Node):
+    """The simulator node. Raises HvsaError (exit 2) on a refused configuration."""
+
+    def __init__(self) -> None:
+        super().__init__('hvsa_sim')
+        self.exit_code: int | None = None
+        self.scenario = self._load()
+        sc = self.scenario
+        self.mode = self._declare('mode', 'lockstep', 'lockstep or realtime', read_only=True)
+        if self.mode not in MODES:
+            raise HvsaError(f'mode: got {self.mode!r}; allowed: {", ".join(MODES)}')
+        publish_period = self._declare(
+            'publish_period', sc.record_period or sc.control_period,
+            's; period of spring/torques and /clock, a multiple of control_period',
+            read_only=True, limits=_range(1e-6, 10.0))
+        self.publish_every = _multiple('publish_period', publish_period, sc.control_period)
+        self.lockstep_timeout = self._declare(
+            'lockstep_timeout', 5.0, 'wall s a lockstep step may wait for its command',
+            limits=_range(0.01, 3600.0))
+        self.command_timeout = self._declare(
+            'command_timeout', 0.005, 'simulated s after which a realtime command is stale',
+            limits=_range(1e-6, 10.0))
+        self.policy = self._declare('stale_command_policy', 'zero',
+                                    'zero (no motor torque) or hold (keep the last one)')
+        if self.policy not in POLICIES:
+            raise HvsaError(f'stale_command_policy: got {self.policy!r}; allowed: '
+                            f'{", ".join(POLICIES)}')
+        self.min_subscribers = self._declare(
+            'min_subscribers', 1, 'lockstep starts when this many link/joint_states readers '
+            'are matched', read_only=True,
+            int_limits=[IntegerRange(from_value=0, to_value=100, step=1)])
+        first_tc = next((e.external_torque.time_constant for e in sorted(
+            sc.timeline, key=lambda e: e.at) if e.external_torque is not None), 0.0)
+        self.torque_tc = self._declare('external_torque_time_constant', first_tc,
+                                       's; first-order filter of external torque steps',
+                                       limits=_range(0.0, 10.0))
+        self.stats_file = self._declare('stats_file', '',
+                                        'realtime: write timing statistics here at exit',
+                                        read_only=True)
+        self.add_on_set_parameters_callback(self._on_set)
+
+        self.sim = sc.build_simulator(with_timeline=False)
+        plant = sc.plant
+        self.joint_names, self.motor_names = list(plant.joint_names), list(plant.motor_names)
+        self.tendon_names = list(plant.tendon_names)
+        self.motor_order = NameOrder(self.motor_names, 'motor')
+        self.joint_order = NameOrder(self.joint_names, 'joint')
+        self.steps = sc.control_steps
+        self.lock = threading.Lock()
+        self.rejected = 0
+        self.stale = 0
+        self.latest_u = self.sim.applied.copy()
+        self.latest_ns = -1
+        self.waiting_since = 0.0
+        self.started = False
+        self.periods: list[float] = []
+        self.ages: list[int] = []
+
+        self.pub_link = self.create_publisher(JointState, topics.LINK_STATE, STREAM)
+        self.pub_motor = self.create_publisher(JointState, topics.MOTOR_STATE, STREAM)
+        self.pub_spring = self.create_publisher(JointState, topics.SPRING_STATE, STREAM)
+        self.pub_clock = self.create_publisher(Clock, '/clock', CLOCK)
+        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command, STREAM)
+        self.create_subscription(JointState, topics.EXTERNAL_TORQUE, self._on_torque, SETPOINT)
+        self.get_logger().info(
+            f'{sc.name}: {self.mode}, dt {sc.dt} s, control period {sc.control_period} s, '
+            f'{sc.duration} s; publishing in namespace {self.get_namespace()!r}')
+        if self.mode == 'lockstep':
+            self.create_timer(0.05, self._lockstep_watch)
+        else:
+            self.thread = threading.Thread(target=self._realtime_loop, daemon=True)
+            self.thread.start()
+
+    # -- configuration -------------------------------------------------------------------
+
+    def _declare(self, name: str, default: Any, description: str, read_only: bool = False,
+                 limits: list[FloatingPointRange] | None = None,
+                 int_limits: list[IntegerRange] | None = None) -> Any:
+        descriptor = ParameterDescriptor(description=description, read_only=read_only,
+                                         floating_point_range=limits or [],
+                                         integer_range=int_limits or [])
+        try:
+            return self.declare_parameter(name, default, descriptor).value
+        except Exception as exc:  # noqa: BLE001  (rclpy raises several types for bad values)
+            raise HvsaError(f'{name}: {exc}') from None
+
+    def _load(self) -> Scenario:
+        name = self._declare('scenario', 'antagonistic_ii',
+                             'shipped scenario name or path of a scenario file', read_only=True)
+        base = load_scenario(name)
+        overrides: dict[str, Any] = {}
+        for key in ('dt', 'control_period', 'duration'):
+            value = self._declare(key, float(getattr(base, key)), f's; overrides the scenario',
+                                  read_only=True, limits=_range(1e-9, 1e6))
+            if value != getattr(base, key):
+                overrides[key] = value
+        for key in PLANT_VECTORS:
+            value = self._declare(f'plant.{key}', [float(v) for v in getattr(base.plant, key)],
+                                  'overrides the scenario (one value per motor)', read_only=True)
+            if list(value) != list(getattr(base.plant, key)):
+                overrides[f'plant.{key}'] = list(value)
+        return load_scenario(name, overrides) if overrides else base
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            if p.name == 'stale_command_policy' and p.value not in POLICIES:
+                return SetParametersResult(successful=False, reason=(
+                    f'stale_command_policy must be one of {", ".join(POLICIES)}'))
+        for p in params:
+            if p.name == 'lockstep_timeout':
+                self.lockstep_timeout = p.value
+            elif p.name == 'command_timeout':
+                self.command_timeout = p.value
+            elif p.name == 'stale_command_policy':
+                self.policy = p.value
+            elif p.name == 'external_torque_time_constant':
+                self.torque_tc = p.value
+        return SetParametersResult(successful=True)
+
+    # -- inputs --------------------------------------------------------------------------
+
+    def _on_torque(self, msg: JointState) -> None:
+        try:
+            values = self.joint_order.field(msg.effort, self.joint_order.index(msg.name),
+                                            'external torque effort')
+            with self.lock:
+                self.sim.set_external_torque(seconds(stamp_ns(msg.header.stamp)),
+                                             self.torque_tc, values)
+        except InputError as exc:
+            self.rejected += 1
+            self.get_logger().warning(f'external_torque refused ({self.rejected} so far): {exc}')
+            return
+        self.get_logger().info(f'external torque step to {values.tolist()} N m at '
+                               f't = {max(seconds(stamp_ns(msg.header.stamp)), self.sim.now):.4f}'
+                               f' s (time constant {self.torque_tc} s)')
+
+    def _parse_command(self, msg: JointState) -> Any:
+        return self.motor_order.field(msg.effort, self.motor_order.index(msg.name),
+                                      'torque command effort')
+
+    def _on_command(self, msg: JointState) -> None:
+        ns = stamp_ns(msg.header.stamp)
+        try:
+            u = self._parse_command(msg)
+        except InputError as exc:
+            self.rejected += 1
+            self.get_logger().warning(f'torque command for t = {seconds(ns):.6f} s refused '
+                                      f'({self.rejected} so far): {exc}')
+            return
+        if self.mode == 'realtime':
+            with self.lock:
+                if ns >= self.latest_ns:
+                    self.latest_u, self.latest_ns = u, ns
+            return
+        if not self.started or self.exit_code is not None or ns != self.sim.now_ns:
+            return  # a late duplicate or a command for another step: not this step's answer
+        self.sim.advance(u)
+        if self.sim.k >= self.steps:
+            self._publish_state()
+            self._finish(0, f'{self.scenario.name}: {self.scenario.duration} s simulated')
+            return
+        self._publish_state()
+
+    # -- lockstep ------------------------------------------------------------------------
+
+    def _lockstep_watch(self) -> None:
+        if self.exit_code is not None:
+            return
+        if not self.started:
+            readers = min(self.pub_link.get_subscription_count(),
+                          self.pub_motor.get_subscription_count())
+            writers = self.count_publishers(self.resolve_topic_name(topics.TORQUE_COMMAND))
+            if readers >= self.min_subscribers and writers >= 1:
+                self.started = True
+                self.get_logger().info(f'lockstep: {readers} state reader(s) and a command '
+                                       'writer matched; starting')
+                self._publish_state()
+            return
+        if time.monotonic() - self.waiting_since > self.lockstep_timeout:
+            x = self.sim.measured()
+            self._finish(1, (
+                f'lockstep fault: no valid motor/torque_command stamped t = {self.sim.now:.6f} s '
+                f'within {self.lockstep_timeout} s; simulation stopped in the state q = '
+                f'{x.q.tolist()}, qd = {x.qd.tolist()}, theta = {x.theta.tolist()}, '
+                f'theta_d = {x.theta_d.tolist()} (published at that stamp)'))
+
+    # -- realtime ------------------------------------------------------------------------
+
+    def _realtime_loop(self) -> None:
+        period_ns = self.sim.period_ns
+        period = seconds(period_ns)
+        self.started = True
+        next_tick = time.perf_counter()
+        last = None
+        self._publish_state()
+        while self.exit_code is None and rclpy.ok():
+            next_tick += period
+            remaining = next_tick - time.perf_counter()
+            if remaining > 3e-4:
+                time.sleep(remaining - 3e-4)
+            while time.perf_counter() < next_tick:
+                pass
+            now = time.perf_counter()
+            if last is not None:
+                self.periods.append(now - last)
+            last = now
+            with self.lock:
+                u, ns = self.latest_u, self.latest_ns
+                age = self.sim.now_ns - ns if ns >= 0 else None
+                if age is not None:
+                    self.ages.append(age // period_ns)
+                if age is None or seconds(age) > self.command_timeout:
+                    self.stale += 1
+                    if self.stale == 1 or self.stale % 1000 == 0:
+                        self.get_logger().warning(
+                            f'no torque command newer than {self.command_timeout} s at '
+                            f't = {self.sim.now:.4f} s ({self.stale} stale periods so far); '
+                            f'applying policy {self.policy!r}')
+                    if self.policy == 'zero':
+                        u = u * 0.0
+                self.sim.advance(u)
+            self._publish_state()
+            if self.steps and self.sim.k >= self.steps:
+                self._finish(0, f'{self.scenario.name}: {self.scenario.duration} s simulated')
+
+    # -- output --------------------------------------------------------------------------
+
+    def _publish_state(self) -> None:
+        sim = self.sim
+        ns = sim.now_ns
+        x = sim.measured()
+        outputs = sim.outputs()
+        if sim.k % self.publish_every == 0:
+            clock = Clock()
+            clock.clock = stamp(ns)
+            self.pub_clock.publish(clock)
+        self.pub_link.publish(joint_state(ns, self.joint_names, x.q, x.qd, outputs.link_torque))
+        self.pub_motor.publish(joint_state(ns, self.motor_names, x.theta, x.theta_d,
+                                           sim.applied))
+        if sim.k % self.publish_every == 0:
+            self.pub_spring.publish(joint_state(ns, self.tendon_names, outputs.elongation, None,
+                                                outputs.force))
+        self.waiting_since = time.monotonic()
+
+    def _finish(self, code: int, message: str) -> None:
+        if self.exit_code is not None:
+            return
+        if code:
+            self.get_logger().error(message)
+        else:
+            self.get_logger().info(f'{message}; {self.rejected} input(s) refused, '
+                                   f'{self.stale} stale command period(s)')
+        self.exit_code = code
+
+    def timing_summary(self) -> dict[str, Any]:
+        """Realtime statistics: |period - T| percentiles (s) and command ages (periods)."""
+        period = self.scenario.control_period
+        jitter = sorted(abs(p - period) for p in self.periods)
+        if not jitter:
+            return {}
+
+        def pct(values: list[float], q: float) -> float:
+            return values[min(len(values) - 1, int(math.ceil(q * len(values))) - 1)]
+
+        ages = sorted(self.ages)
+        return {'ticks': len(self.periods), 'period_s': period,
+                'jitter_median_s': statistics.median(jitter), 'jitter_p99_s': pct(jitter, 0.99),
+                'jitter_max_s': jitter[-1], 'command_age_max_periods': ages[-1] if ages else None,
+                'command_age_p99_periods': pct(ages, 0.99) if ages else None,
+                'stale_periods': self.stale, 'rejected_inputs': self.rejected}
+
+
+def _multiple(name: str, value: float, base: float) -> int:
+    ratio = value / base
+    count = round(ratio)
+    if count < 1 or abs(ratio - count) > 1e-9 * max(1.0, ratio):
+        raise HvsaError(f'{name}: must be a whole multiple of control_period = {base} s, got '
+                        f'{value} s')
+    nanoseconds(name, value)
+    return int(count)
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        try:
+            node = SimNode()
+        except HvsaError as exc:
+            print(f'hvsa_sim: error: {exc}', file=sys.stderr)
+            return 2
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and node.exit_code is None:
+            executor.spin_once(timeout_sec=0.1)
+        code = node.exit_code or 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        if node is not None:
+            if node.mode == 'realtime':
+                summary = node.timing_summary()
+                if summary:
+                    node.get_logger().info('realtime timing: ' + json.dumps(summary))
+                    if node.stats_file:
+                        Path(node.stats_file).write_text(json.dumps(summary, indent=1))
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
