@@ -34,6 +34,9 @@ class Windows:
     tracking: tuple[float, float] = (2.0, 4.0)  # s
     settle: float = 0.5                         # s, last part of the run
     force_sample_time: float = 1.9              # s
+    #: End of the run, s: samples at or after it are left out (a simulator node publishes the
+    #: final state at t = duration, an offline log stops one period before). None: keep all.
+    end: float | None = None
 
 
 @dataclass(frozen=True)
@@ -61,10 +64,11 @@ def windows_from_bag(bag: BagData, fallback: Windows | None = None) -> Windows:
     """The analysis windows stored with the scenario in the bag, else ``fallback``."""
     text = bag.custom.get('hvsa.scenario_yaml')
     if text:
-        analysis = json.loads(text).get('analysis') or {}
+        scenario = json.loads(text)
+        analysis = scenario.get('analysis') or {}
         if analysis:
             return Windows(tuple(analysis['tracking_window']), float(analysis['settle_window']),
-                           float(analysis['force_sample_time']))
+                           float(analysis['force_sample_time']), float(scenario['duration']))
     return fallback or Windows()
 
 
@@ -82,10 +86,12 @@ def _diag_max(names: list[str], values: FloatArray | None, prefix: str) -> float
 def compute_metrics(bag: BagData, windows: Windows | None = None) -> RunMetrics:
     """Metrics of one run from its bag."""
     windows = windows or windows_from_bag(bag)
-    link = bag.topic(topics.LINK_STATE)
-    ref = bag.topic(topics.REFERENCE)
-    springs = bag.topic(topics.SPRING_STATE)
+    link = bag.topic(topics.LINK_STATE).before(windows.end)
+    ref = bag.topic(topics.REFERENCE).before(windows.end)
+    springs = bag.topic(topics.SPRING_STATE).before(windows.end)
     diag = bag.series.get(topics.DIAGNOSTICS)
+    if diag is not None:
+        diag = diag.before(windows.end)
     # Align reference and state on the stamps both carry (same control instants).
     common, i_link, i_ref = np.intersect1d(np.round(link.t, 9), np.round(ref.t, 9),
                                            return_indices=True)
@@ -93,7 +99,8 @@ def compute_metrics(bag: BagData, windows: Windows | None = None) -> RunMetrics:
     t = common
     start, end = windows.tracking
     track = error[(t >= start) & (t < end)]
-    settle = error[t >= t[-1] - windows.settle] if t.size else error
+    end = windows.end if windows.end is not None else (t[-1] if t.size else 0.0)
+    settle = error[t >= end - windows.settle - 1e-12]
     forces = springs.effort
     positive_t = springs.t > 0.0
     k = springs.at(windows.force_sample_time)

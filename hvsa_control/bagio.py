@@ -144,6 +144,18 @@ class Series:
         values = getattr(self, kind)
         return values[:, self.names.index(name)]
 
+    def before(self, end: float | None) -> Series:
+        """The samples with t < end (all of them for None)."""
+        if end is None:
+            return self
+        keep = self.t < end - 1e-12
+
+        def cut(values: FloatArray | None) -> FloatArray | None:
+            return None if values is None else values[keep]
+
+        return Series(self.t[keep], self.names, cut(self.position), cut(self.velocity),
+                      cut(self.effort), cut(self.data))
+
     def at(self, t: float) -> int:
         """Index of the sample nearest to time t."""
         return int(np.argmin(np.abs(self.t - t)))
@@ -193,7 +205,9 @@ def read_bag(path: Path | str, wanted: Iterable[str] | None = None) -> BagData:
     if not (path / 'metadata.yaml').is_file():
         raise BagError(f'{path} is not a rosbag2 directory (no metadata.yaml); was the '
                        'recorder stopped cleanly?')
-    relative = set(wanted or topics.MESSAGE_TYPES)
+    # Series of JointState and Float64MultiArray; trajectories are commands, not series.
+    relative = set(wanted or [t for t, kind in topics.MESSAGE_TYPES.items()
+                              if kind in (topics.JOINT_STATE_TYPE, topics.FLOAT_ARRAY_TYPE)])
     collected: dict[str, dict[str, list[Any]]] = {}
     try:
         with AnyReader([path], default_typestore=typestore()) as reader:

@@ -35,7 +35,10 @@ def plot_runs(bags: Sequence[BagData], path: Path | str, title: str = '') -> Pat
             ax_ref.plot(ref.t, ref.position[:, 0], 'k-', label='xi1* (rad)')
             if topics.PRETENSION in bag.series:
                 pre = bag.topic(topics.PRETENSION)
-                ax_ref2.plot(pre.t, pre.data[:, 0], 'C1--', label='w_n (N m)')
+                # A recorded graph has the pretension commands only: draw them as steps.
+                t_end = max(ref.t[-1], pre.t[-1])
+                ax_ref2.step(list(pre.t) + [t_end], list(pre.data[:, 0]) + [pre.data[-1, 0]],
+                             'C1--', where='post', label='w_n (N m)')
             if topics.EXTERNAL_TORQUE in bag.series:
                 tau = bag.topic(topics.EXTERNAL_TORQUE)
                 ax_ref2.plot(tau.t, tau.effort[:, 0], 'C2:', label='tau_ext (N m)')

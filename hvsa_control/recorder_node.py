@@ -57,6 +57,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 import importlib
+import json
 from pathlib import Path
 import re
 import signal
@@ -329,6 +330,18 @@ class Recorder(Node):
             'executor', 'events',
             'Executor: events (rclpy.experimental.EventsExecutor) or single_threaded.')
 
+        scenario = self._declare_string(
+            'scenario', '',
+            'Scenario of the recorded run (shipped name or file). Stored in metadata.yaml '
+            'custom_data, so hvsa_analyze knows the run, its law and its analysis windows.')
+        label = self._declare_string(
+            'label', '', 'Name of the run in analysis tables; default: the scenario name.')
+        self.custom_data = {'hvsa.source': 'ros'}
+        if scenario:
+            self.custom_data.update(scenario_custom_data(scenario, label))
+        elif label:
+            self.custom_data['hvsa.scenario'] = label
+
         self.storage_plugin = storage_plugin(storage)
         self.storage_name = storage
         if executor not in EXECUTORS:
@@ -481,10 +494,29 @@ class Recorder(Node):
         writer, self._writer = self._writer, None
         if writer is None:
             return
+        for key, value in self.custom_data.items():
+            writer.set_custom_data(key, value)
         writer.close()
         per_topic = ', '.join(f'{name}: {count}' for name, count in self.counts.items())
         self.get_logger().info(
             f'wrote {self.written} messages to {self.path}; per topic: {per_topic}')
+
+
+def scenario_custom_data(scenario: str, label: str = '') -> dict[str, str]:
+    """The metadata an offline bag of ``scenario`` carries (see hvsa_sim.runner.write_bag).
+
+    Raises:
+        ConfigError: the scenario cannot be loaded.
+    """
+    from hvsa_control.errors import HvsaError
+    from hvsa_sim.scenario import load_scenario
+
+    try:
+        loaded = load_scenario(scenario)
+    except HvsaError as error:
+        raise ConfigError('scenario', str(error)) from None
+    return {'hvsa.scenario': label or loaded.name, 'hvsa.law': loaded.controller.law,
+            'hvsa.scenario_yaml': json.dumps(loaded.to_mapping())}
 
 
 def drain(executor: _Executor, recorder: Recorder) -> None:

@@ -27,7 +27,7 @@ import numpy as np
 import yaml
 
 from hvsa_control.antagonistic import AntagonisticJointModel
-from hvsa_control.clock import nanoseconds
+from hvsa_control.clock import nanoseconds, seconds
 from hvsa_control.controller import Controller
 from hvsa_control.config import load_dataclass
 from hvsa_control.errors import ConfigError, HvsaError, InputError
@@ -288,16 +288,16 @@ class Scenario:
             return controller
         names = self.plant.joint_names
         for i, event in sorted(enumerate(self.timeline), key=lambda item: item[1].at):
+            at = event_time(event.at)
             try:
                 if event.pretension is not None:
-                    controller.set_pretension(event.at, event.pretension.value,
+                    controller.set_pretension(at, event.pretension.value,
                                               event.pretension.ramp)
                 elif event.trajectory is not None:
-                    controller.set_trajectory(event.at, event.at, names, [Waypoint(
+                    controller.set_trajectory(at, at, names, [Waypoint(
                         event.trajectory.duration, np.array(event.trajectory.goal))])
                 elif event.external_torque is not None:
-                    controller.set_external_torque(event.at, event.at, names,
-                                                   event.external_torque.value,
+                    controller.set_external_torque(at, at, names, event.external_torque.value,
                                                    event.external_torque.time_constant)
             except InputError as exc:
                 raise ConfigError(f'timeline[{i}]', str(exc)) from None
@@ -312,7 +312,8 @@ class Scenario:
         if with_timeline:
             for event in sorted(self.timeline, key=lambda e: e.at):
                 if event.external_torque is not None:
-                    sim.set_external_torque(event.at, event.external_torque.time_constant,
+                    sim.set_external_torque(event_time(event.at),
+                                            event.external_torque.time_constant,
                                             event.external_torque.value)
         return sim
 
@@ -328,6 +329,15 @@ class Scenario:
             return value
 
         return strip(dataclasses.asdict(self))
+
+
+def event_time(at: float) -> float:
+    """An event time as a message stamp carries it: whole nanoseconds, back to seconds.
+
+    A ROS run receives event times as stamps; going through the same conversion here makes the
+    offline run use the very same floating-point times.
+    """
+    return seconds(round(at * 1e9))
 
 
 def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario:
