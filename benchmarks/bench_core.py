@@ -11,10 +11,7 @@ import statistics
 import time
 import timeit
 
-import numpy as np
-
 from hvsa_sim.integrator import rk4_step
-from hvsa_sim.plants import AntagonisticJointPlant
 from hvsa_sim.runner import simulate
 from hvsa_sim.scenario import load_scenario
 
@@ -31,20 +28,19 @@ def main() -> None:
     print('component costs (median of %d repeats, microseconds per call)' % args.repeats)
     for name in ('antagonistic_ii', 'antagonistic_pd'):
         scenario = load_scenario(name)
-        plant = AntagonisticJointPlant(scenario.plant.model())
-        law = scenario.build_law()
-        timeline = scenario.reference_timeline()
-        t = 2.2  # mid-motion: every reference segment active
+        sim = scenario.build_simulator()
+        plant = sim.plant
+        controller = scenario.build_controller()
+        law = controller.law
+        timeline = controller.reference
+        t = 2.2  # mid-motion
         x = scenario.plant.initial_state()
         ref = timeline.evaluate(t)
         state = plant.unpack(x)
         state.theta[:] = law.manifold.evaluate(state, ref).pi3  # on the manifold: a typical state
         u = law.compute(t, state, ref).u
 
-        def torque(s: float) -> np.ndarray:
-            return timeline.external_torque.evaluate(s)[0]
-
-        dynamics = plant.dynamics(u, torque)
+        dynamics = plant.dynamics(u, sim.tau_at)
         n = 20000
         ref_us = per_call_us(lambda: timeline.evaluate(t), n, args.repeats)
         law_us = per_call_us(lambda: law.compute(t, state, ref), n, args.repeats)
