@@ -38,40 +38,49 @@ class Check:
 
 def study_checks(m: dict[str, RunMetrics], kp: float = 500.0, tau: float = 1.0,
                  pretension_force: float = 5.0) -> list[Check]:
-    """Compare the runs with paper 000's claims (Sec. V) and the study's targets."""
-    ii, pd = m['antagonistic_ii'], m['antagonistic_pd']
-    ii_p, pd_p = m['antagonistic_ii_perturbed'], m['antagonistic_pd_perturbed']
-    robust = m['antagonistic_ii_robust_perturbed']
+    """Compare the runs with paper 000's claims (Sec. V) and the study's targets.
+
+    Checks whose runs are not in ``m`` are left out (the ROS demo runs the nominal pair only).
+    """
     expected = tau / kp
-    checks = [
-        Check('I&I, true model: max tracking error < 3e-5 rad (paper, Sec. V.A)',
-              f'{ii.max_tracking_error:.3e} rad', ii.max_tracking_error < 3e-5),
-        Check(f'I&I, true model: deflection = tau_ext / Kp = {expected:g} rad within 1 %',
-              f'{ii.deflection:.6f} rad ({(ii.deflection / expected - 1) * 100:+.2f} %)',
-              abs(ii.deflection / expected - 1.0) < 0.01),
-        Check('I&I, true model: every tendon pulls (min force over t > 0 >= 0)',
-              f'{ii.min_tendon_force:.3e} N m', ii.min_tendon_force > -1e-9),
-        Check('I&I, true model: max |delta| far below 0.164 (Sec. V.A)',
-              f'{ii.max_abs_delta:.3e}', ii.max_abs_delta < 0.0164),
-        Check('motor PD tracking error >= 100 x the I&I one (true model)',
-              f'{pd.max_tracking_error / ii.max_tracking_error:.0f} x',
-              pd.max_tracking_error >= 100.0 * ii.max_tracking_error),
-    ]
+    checks = []
+    ii, pd = m.get('antagonistic_ii'), m.get('antagonistic_pd')
+    if ii is not None:
+        checks += [
+            Check('I&I, true model: max tracking error < 3e-5 rad (paper, Sec. V.A)',
+                  f'{ii.max_tracking_error:.3e} rad', ii.max_tracking_error < 3e-5),
+            Check(f'I&I, true model: deflection = tau_ext / Kp = {expected:g} rad within 1 %',
+                  f'{ii.deflection:.6f} rad ({(ii.deflection / expected - 1) * 100:+.2f} %)',
+                  abs(ii.deflection / expected - 1.0) < 0.01),
+            Check('I&I, true model: every tendon pulls (min force over t > 0 >= 0)',
+                  f'{ii.min_tendon_force:.3e} N m', ii.min_tendon_force > -1e-9),
+            Check('I&I, true model: max |delta| far below 0.164 (Sec. V.A)',
+                  f'{ii.max_abs_delta:.3e}', ii.max_abs_delta < 0.0164)]
+    if ii is not None and pd is not None:
+        checks.append(Check('motor PD tracking error >= 100 x the I&I one (true model)',
+                            f'{pd.max_tracking_error / ii.max_tracking_error:.0f} x',
+                            pd.max_tracking_error >= 100.0 * ii.max_tracking_error))
     for name in STUDY:
+        if name not in m:
+            continue
         forces = m[name].tendon_force_at_sample
         ok = all(abs(f / pretension_force - 1.0) < 0.01 for f in forces)
         checks.append(Check(f'{name}: tendon forces at t = {m[name].force_sample_time:g} s '
                             f'are {pretension_force:g} N m within 1 %',
                             ', '.join(f'{f:.4f}' for f in forces), ok))
-    checks += [
-        Check('Sec. V.C errors: I&I (Table II gains) vs. motor PD, max tracking error',
-              f'I&I {ii_p.max_tracking_error:.3e}, PD {pd_p.max_tracking_error:.3e} rad '
-              f'({pd_p.max_tracking_error / ii_p.max_tracking_error:.2f} x)',
-              ii_p.max_tracking_error < pd_p.max_tracking_error),
-        Check('Sec. V.C errors: robust I&I gain set beats the motor PD by >= 5 x',
-              f'{pd_p.max_tracking_error / robust.max_tracking_error:.1f} x',
-              pd_p.max_tracking_error >= 5.0 * robust.max_tracking_error),
-    ]
+    ii_p, pd_p = m.get('antagonistic_ii_perturbed'), m.get('antagonistic_pd_perturbed')
+    robust = m.get('antagonistic_ii_robust_perturbed')
+    if ii_p is not None and pd_p is not None:
+        checks.append(Check(
+            'Sec. V.C errors: I&I (Table II gains) vs. motor PD, max tracking error',
+            f'I&I {ii_p.max_tracking_error:.3e}, PD {pd_p.max_tracking_error:.3e} rad '
+            f'({pd_p.max_tracking_error / ii_p.max_tracking_error:.2f} x)',
+            ii_p.max_tracking_error < pd_p.max_tracking_error))
+    if robust is not None and pd_p is not None:
+        checks.append(Check(
+            'Sec. V.C errors: robust I&I gain set beats the motor PD by >= 5 x',
+            f'{pd_p.max_tracking_error / robust.max_tracking_error:.1f} x',
+            pd_p.max_tracking_error >= 5.0 * robust.max_tracking_error))
     return checks
 
 
