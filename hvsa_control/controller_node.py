@@ -55,7 +55,8 @@ from hvsa_control.errors import ConfigError, HvsaError, InputError, LawDomainErr
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import MeasuredState
 from hvsa_control.reference import Waypoint
-from hvsa_control.ros_io import CLOCK, joint_state, NameOrder, SETPOINT, stamp_ns, STREAM
+from hvsa_control.ros_io import CLOCK, joint_state, NameOrder, set_fifo_priority, SETPOINT
+from hvsa_control.ros_io import stamp_ns, STREAM
 
 
 def _range(low: float, high: float) -> list[FloatingPointRange]:
@@ -120,6 +121,11 @@ class ControllerNode(Node):
         self.max_jump = self._declare(
             'max_gain_change_jump', 1.0, 'N m; a gain change that moves the command by more '
             'than this at the current state is refused', limits=_range(0.0, 1e5))
+        self.priority = self._declare(
+            'realtime_priority', 0, 'SCHED_FIFO priority of the process (1-99; 0: normal '
+            'scheduling); needs CAP_SYS_NICE or root', read_only=True)
+        if self.priority:
+            set_fifo_priority(int(self.priority), self.get_logger())
         period = self._declare('diagnostics_period', base.record_period or base.control_period,
                                's; period of reference and diagnostics', read_only=True,
                                limits=_range(1e-6, 10.0))
@@ -131,8 +137,10 @@ class ControllerNode(Node):
         self.motor_order = NameOrder(plant.motor_names, 'motor')
         self.joint_names, self.motor_names = list(plant.joint_names), list(plant.motor_names)
         self.n, self.m = len(self.joint_names), len(self.motor_names)
-        self.link: tuple[int, np.ndarray, np.ndarray] | None = None
-        self.motor: tuple[int, np.ndarray, np.ndarray] | None = None
+        # Halves of states by stamp: link and motor messages may be delivered interleaved
+        # (two subscriptions), so a state is complete when both halves of one stamp are in.
+        self.pending: dict[int, list[Any]] = {}
+        self.last_ns = -1
         self.last_state: MeasuredState | None = None
         self.now = 0.0
         self.refused_states = 0
@@ -275,41 +283,50 @@ class ControllerNode(Node):
     def _on_link(self, msg: JointState) -> None:
         try:
             index = self.link_order.index(msg.name)
-            self.link = (stamp_ns(msg.header.stamp),
-                         self.link_order.field(msg.position, index, 'position'),
-                         self.link_order.field(msg.velocity, index, 'velocity'))
+            half = (self.link_order.field(msg.position, index, 'position'),
+                    self.link_order.field(msg.velocity, index, 'velocity'))
         except InputError as exc:
             self._refuse_state('link/joint_states', exc)
             return
-        self._maybe_control()
+        self._half(stamp_ns(msg.header.stamp), 0, half)
 
     def _on_motor(self, msg: JointState) -> None:
         try:
             index = self.motor_order.index(msg.name)
-            self.motor = (stamp_ns(msg.header.stamp),
-                          self.motor_order.field(msg.position, index, 'position'),
-                          self.motor_order.field(msg.velocity, index, 'velocity'))
+            half = (self.motor_order.field(msg.position, index, 'position'),
+                    self.motor_order.field(msg.velocity, index, 'velocity'))
         except InputError as exc:
             self._refuse_state('motor/joint_states', exc)
             return
-        self._maybe_control()
+        self._half(stamp_ns(msg.header.stamp), 1, half)
 
     def _refuse_state(self, what: str, exc: Exception) -> None:
         self.refused_states += 1
         self.get_logger().warning(f'{what} refused ({self.refused_states} so far), no command '
                                   f'for it: {exc}')
 
-    def _maybe_control(self) -> None:
-        link, motor = self.link, self.motor
-        if link is None or motor is None or link[0] != motor[0]:
+    def _half(self, ns: int, which: int, half: tuple[np.ndarray, np.ndarray]) -> None:
+        if ns <= self.last_ns:
+            return  # older than a state already answered
+        halves = self.pending.setdefault(ns, [None, None])
+        halves[which] = half
+        if halves[1 - which] is None:
+            if len(self.pending) > 100:  # a half that never gets its partner
+                self.pending.pop(min(self.pending))
             return
+        # Complete: answer it, and forget every older incomplete state.
+        for stale in [k for k in self.pending if k <= ns]:
+            del self.pending[stale]
+        self.last_ns = ns
+        self._control(ns, halves[0], halves[1])
+
+    def _control(self, ns: int, link: tuple[np.ndarray, np.ndarray],
+                 motor: tuple[np.ndarray, np.ndarray]) -> None:
         if not self.clock_started:
             return  # simulated time has not started: command nothing
-        ns = link[0]
-        self.link = self.motor = None
         t = seconds(ns)
         self.now = t
-        state = MeasuredState(link[1], link[2], motor[1], motor[2])
+        state = MeasuredState(link[0], link[1], motor[0], motor[1])
         self.last_state = state
         record = ns % self.diag_period_ns == 0
         try:

@@ -93,6 +93,11 @@ class _Segment:
         u = (t - self.t0) * self._inv_duration
         np.matmul(self._table, u ** _POWERS, out=out)
 
+    def evaluate_many(self, t: FloatArray) -> FloatArray:
+        """(5, n, len(t)) at times inside the segment."""
+        u = (t - self.t0) * self._inv_duration
+        return self._table @ (u[None, :] ** _POWERS[:, None])
+
 
 _POWERS = np.arange(_COEFFS, dtype=float)
 
@@ -126,6 +131,19 @@ class LinkTrajectory:
             out[...] = self._initial
         else:
             segments[bisect.bisect_right(self._starts, t) - 1].evaluate(t, out)
+        return out
+
+    def evaluate_many(self, t: FloatArray) -> FloatArray:
+        """The reference at many times, shape (5, n, len(t))."""
+        t = np.asarray(t, dtype=float)
+        out = np.empty((MOVE_ORDER + 1, self.n, t.size))
+        out[...] = self._initial[:, :, None]
+        if self._segments:
+            out[:, :, t >= self._segments[-1].t1] = self._rest[:, :, None]
+            for segment in self._segments:
+                inside = (t >= segment.t0) & (t < segment.t1)
+                if inside.any():
+                    out[:, :, inside] = segment.evaluate_many(t[inside])
         return out
 
     def set(self, start: float, waypoints: Sequence[Waypoint]) -> None:
@@ -305,18 +323,29 @@ class ReferenceGenerator:
                             + 10.0 * getattr(segment, 'tau', 0.0))
         return max(ends)
 
-    def check_tendons_pull(self, t_from: float, step: float = 1e-3,
-                           max_samples: int = 20000) -> None:
-        """Refuse (InputError) a commanded future in which a tendon would have to push."""
+    def check_tendons_pull(self, t_from: float, step: float = 5e-4,
+                           max_samples: int = 200000) -> None:
+        """Refuse (InputError) a commanded future in which a tendon would have to push.
+
+        The nominal tendon forces (:func:`nominal_tendon_forces`) are evaluated on a grid of
+        ``step`` seconds from ``t_from`` to the :meth:`horizon`, all at once (a few ms of CPU
+        for seconds of reference, so a setpoint does not stall a control loop).
+        """
         end = max(self.horizon(), t_from)
         count = min(max_samples, int(math.ceil((end - t_from) / step)) + 1)
-        for t in np.linspace(t_from, end, max(count, 1)):
-            f_star = nominal_tendon_forces(self.model, self.evaluate(float(t)))
-            if (f_star < -1e-9).any():
-                raise InputError(
-                    f'at t = {t:.4f} s the reference needs tendon forces '
-                    f'{np.round(f_star, 6).tolist()} N m; a tendon would push. Raise the '
-                    'pretension first, or command a slower motion or a smaller torque.')
+        t = np.linspace(t_from, end, max(count, 1))
+        model = self.model
+        accel = self.link.evaluate_many(t)[2]                      # (n, K)
+        tau = self.external_torque.evaluate_many(t)[0]             # (n, K)
+        pretension = self.pretension.evaluate_many(t)[0]           # (p, K)
+        f_star = (model.coupling_pinv @ (model.link_inertia @ accel - tau)
+                  - model.nullspace @ pretension)                  # (m, K)
+        worst = int(np.argmin(f_star.min(axis=0)))
+        if f_star[:, worst].min() < -1e-9:
+            raise InputError(
+                f'at t = {t[worst]:.4f} s the reference needs tendon forces '
+                f'{np.round(f_star[:, worst], 6).tolist()} N m; a tendon would push. Raise the '
+                'pretension first, or command a slower motion or a smaller torque.')
 
 
 def _checked_vector(name: str, value: Sequence[float], size: int) -> FloatArray:

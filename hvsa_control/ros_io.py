@@ -14,7 +14,8 @@ QoS of the hvsa topics (documented in the README):
 
 from __future__ import annotations
 
-from typing import Sequence
+import os
+from typing import Any, Sequence
 
 from builtin_interfaces.msg import Time
 import numpy as np
@@ -98,3 +99,15 @@ class NameOrder:
         if not np.isfinite(arr).all():
             raise InputError(f'{self.what} {field} must be finite, got {arr.tolist()}')
         return arr if index is None else arr[index]
+
+
+def set_fifo_priority(priority: int, logger: Any) -> bool:
+    """Run this process's threads created from now on under SCHED_FIFO at ``priority``."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        logger.warning(f'realtime_priority {priority}: cannot switch to SCHED_FIFO ({exc}); '
+                       'running with normal scheduling (needs root or CAP_SYS_NICE)')
+        return False
+    logger.info(f'running under SCHED_FIFO, priority {priority}')
+    return True

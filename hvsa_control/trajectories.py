@@ -55,6 +55,20 @@ def smoothstep9(u: float) -> tuple[float, float, float, float, float]:
     return s, s1, s2, s3, s4
 
 
+def smoothstep9_many(u: FloatArray) -> FloatArray:
+    """:func:`smoothstep9` for an array of u; returns shape (5, len(u))."""
+    u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+    a = u * (1.0 - u)
+    b = 1.0 - 2.0 * u
+    out = np.empty((MOVE_ORDER + 1, u.size))
+    out[0] = u ** 5 * (126.0 + u * (-420.0 + u * (540.0 + u * (-315.0 + u * 70.0))))
+    out[1] = 630.0 * a ** 4
+    out[2] = 2520.0 * a ** 3 * b
+    out[3] = 2520.0 * (3.0 * a * a * b * b - 2.0 * a ** 3)
+    out[4] = 15120.0 * a * b * (b * b - 3.0 * a)
+    return out
+
+
 @dataclass(frozen=True)
 class SmoothMove:
     """A C^4 rest-to-rest change by ``delta`` starting at ``t0`` and lasting ``duration``.
@@ -90,6 +104,13 @@ class SmoothMove:
         rows = out.shape[0]
         coeffs = np.array([derivs[k] * inv ** k for k in range(rows)])
         out += coeffs[:, None] * self.delta
+
+    def accumulate_many(self, t: FloatArray, out: FloatArray) -> None:
+        """:meth:`accumulate` at many times: ``out`` has shape (rows, size, len(t))."""
+        inv = 1.0 / self.duration
+        derivs = smoothstep9_many((t - self.t0) * inv)[:out.shape[0]]
+        derivs *= (inv ** np.arange(out.shape[0]))[:, None]
+        out += derivs[:, None, :] * self.delta[None, :, None]
 
 
 @dataclass(frozen=True)
@@ -134,6 +155,19 @@ class FilteredStep:
         for k in range(1, out.shape[0]):
             factor *= -1.0 / self.tau
             out[k] += factor * self.delta
+
+    def accumulate_many(self, t: FloatArray, out: FloatArray) -> None:
+        """:meth:`accumulate` at many times: ``out`` has shape (rows, size, len(t))."""
+        started = t >= self.t0
+        if self.tau == 0.0:
+            out[0] += started[None, :] * self.delta[:, None]
+            return
+        decay = np.where(started, np.exp(-np.maximum(t - self.t0, 0.0) / self.tau), 1.0)
+        out[0] += (1.0 - decay)[None, :] * self.delta[:, None]
+        factor = -decay * started
+        for k in range(1, out.shape[0]):
+            factor = factor * (-1.0 / self.tau)
+            out[k] += factor[None, :] * self.delta[:, None]
 
 
 Segment = SmoothMove | FilteredStep
@@ -192,6 +226,15 @@ class Channel:
         out[1:] = 0.0
         for segment in self.segments:
             segment.accumulate(t, out)
+
+    def evaluate_many(self, t: FloatArray) -> FloatArray:
+        """Value and derivatives at many times, shape (order + 1, size, len(t))."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros((self.order + 1, self.size, t.size))
+        out[0] = self.initial[:, None]
+        for segment in self.segments:
+            segment.accumulate_many(t, out)
+        return out
 
     def invalidate(self) -> None:
         """Forget the cached constant part (call after changing ``segments`` directly)."""

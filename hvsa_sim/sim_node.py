@@ -20,7 +20,8 @@ Modes:
   ``motor/torque_command`` are matched. No valid command within ``lockstep_timeout`` (wall
   seconds) stops the simulation with a fault message naming the time and the state it stopped
   in (that state was published, so a recorder has it); the process exits 1.
-* ``realtime``: steps on the wall clock with the latest command (received during the previous
+* ``realtime``: once the same readers and writer are matched, steps on the wall clock with
+  the latest command (received during the previous
   period: one period of delay, as on a real sampled system). A command older than
   ``command_timeout`` (simulated seconds) is counted, warned about and replaced by
   ``stale_command_policy`` (``zero``: no motor torque; ``hold``: keep the last torque).
@@ -52,11 +53,12 @@ from sensor_msgs.msg import JointState
 from hvsa_control import topics
 from hvsa_control.clock import nanoseconds, seconds
 from hvsa_control.errors import HvsaError, InputError
-from hvsa_control.ros_io import CLOCK, joint_state, NameOrder, SETPOINT, stamp, stamp_ns
-from hvsa_control.ros_io import STREAM
+from hvsa_control.ros_io import CLOCK, joint_state, NameOrder, set_fifo_priority, SETPOINT
+from hvsa_control.ros_io import stamp, stamp_ns, STREAM
 from hvsa_sim.scenario import load_scenario, Scenario
 
 MODES = ('lockstep', 'realtime')
+WARMUP_S = 1.0  # s of simulated time left out of the '_after_warmup' timing statistics
 POLICIES = ('zero', 'hold')
 PLANT_VECTORS = ('motor_inertia', 'tendon_stiffness', 'tendon_gamma', 'motor_friction')
 
@@ -101,8 +103,12 @@ class SimNode(Node):
         self.torque_tc = self._declare('external_torque_time_constant', first_tc,
                                        's; first-order filter of external torque steps',
                                        limits=_range(0.0, 10.0))
+        self.priority = self._declare(
+            'realtime_priority', 0, 'realtime: SCHED_FIFO priority of the process (1-99; 0: '
+            'normal scheduling); needs CAP_SYS_NICE or root', read_only=True,
+            int_limits=[IntegerRange(from_value=0, to_value=99, step=1)])
         self.stats_file = self._declare('stats_file', '',
-                                        'realtime: write timing statistics here at exit',
+                                        'write run and timing statistics (JSON) here at exit',
                                         read_only=True)
         self.add_on_set_parameters_callback(self._on_set)
 
@@ -113,13 +119,14 @@ class SimNode(Node):
         self.motor_order = NameOrder(self.motor_names, 'motor')
         self.joint_order = NameOrder(self.joint_names, 'joint')
         self.steps = sc.control_steps
-        self.lock = threading.Lock()
         self.rejected = 0
         self.stale = 0
         self.latest_u = self.sim.applied.copy()
         self.latest_ns = -1
         self.waiting_since = 0.0
         self.started = False
+        self.started_at = 0.0
+        self.finished_at = 0.0
         self.periods: list[float] = []
         self.ages: list[int] = []
 
@@ -132,11 +139,9 @@ class SimNode(Node):
         self.get_logger().info(
             f'{sc.name}: {self.mode}, dt {sc.dt} s, control period {sc.control_period} s, '
             f'{sc.duration} s; publishing in namespace {self.get_namespace()!r}')
-        if self.mode == 'lockstep':
-            self.create_timer(0.05, self._lockstep_watch)
-        else:
-            self.thread = threading.Thread(target=self._realtime_loop, daemon=True)
-            self.thread.start()
+        self.go = False
+        self.lock = threading.Lock()  # realtime: stepping thread vs. executor thread
+        self.create_timer(0.05, self._watch)
 
     # -- configuration -------------------------------------------------------------------
 
@@ -215,9 +220,8 @@ class SimNode(Node):
                                       f'({self.rejected} so far): {exc}')
             return
         if self.mode == 'realtime':
-            with self.lock:
-                if ns >= self.latest_ns:
-                    self.latest_u, self.latest_ns = u, ns
+            if ns >= self.latest_ns:
+                self.latest_u, self.latest_ns = u, ns
             return
         if not self.started or self.exit_code is not None or ns != self.sim.now_ns:
             return  # a late duplicate or a command for another step: not this step's answer
@@ -228,22 +232,26 @@ class SimNode(Node):
             return
         self._publish_state()
 
-    # -- lockstep ------------------------------------------------------------------------
+    # -- start and lockstep watchdog ------------------------------------------------------
 
-    def _lockstep_watch(self) -> None:
+    def _watch(self) -> None:
         if self.exit_code is not None:
             return
-        if not self.started:
+        if not self.go:
             readers = min(self.pub_link.get_subscription_count(),
                           self.pub_motor.get_subscription_count())
             writers = self.count_publishers(self.resolve_topic_name(topics.TORQUE_COMMAND))
             if readers >= self.min_subscribers and writers >= 1:
-                self.started = True
-                self.get_logger().info(f'lockstep: {readers} state reader(s) and a command '
+                self.get_logger().info(f'{self.mode}: {readers} state reader(s) and a command '
                                        'writer matched; starting')
-                self._publish_state()
+                if self.mode == 'lockstep':
+                    self.started = True
+                    self.started_at = time.perf_counter()
+                    self._publish_state()
+                self.go = True
             return
-        if time.monotonic() - self.waiting_since > self.lockstep_timeout:
+        if self.mode == 'lockstep' and (
+                time.monotonic() - self.waiting_since > self.lockstep_timeout):
             x = self.sim.measured()
             self._finish(1, (
                 f'lockstep fault: no valid motor/torque_command stamped t = {self.sim.now:.6f} s '
@@ -253,42 +261,74 @@ class SimNode(Node):
 
     # -- realtime ------------------------------------------------------------------------
 
-    def _realtime_loop(self) -> None:
+    def run_realtime(self, executor: Any) -> None:
+        """Step on the wall clock while another thread spins the executor.
+
+        The stepping thread sleeps between ticks (releasing the GIL), so the executor thread
+        delivers commands and setpoints as they arrive; the GIL switch interval is shortened
+        so that a command waiting for the GIL during a step is delivered within 0.1 ms.
+        """
+        stop = threading.Event()
+
+        def spin() -> None:
+            while not stop.is_set() and rclpy.ok():
+                executor.spin_once(timeout_sec=0.05)
+
+        thread = threading.Thread(target=spin, name='hvsa_sim_executor', daemon=True)
+        sys.setswitchinterval(1e-4)
+        if self.priority:
+            set_fifo_priority(self.priority, self.get_logger())  # inherited by the thread
+        thread.start()
+        try:
+            while not self.go:
+                if self.exit_code is not None or not rclpy.ok():
+                    return
+                time.sleep(0.01)
+            self._step_on_wall_clock()
+        finally:
+            stop.set()
+            thread.join(timeout=2.0)
+
+    def _step_on_wall_clock(self) -> None:
         period_ns = self.sim.period_ns
         period = seconds(period_ns)
-        self.started = True
-        next_tick = time.perf_counter()
+        with self.lock:
+            self.started = True
+            self.started_at = next_tick = time.perf_counter()
+            self._publish_state()
         last = None
-        self._publish_state()
         while self.exit_code is None and rclpy.ok():
             next_tick += period
             remaining = next_tick - time.perf_counter()
-            if remaining > 3e-4:
-                time.sleep(remaining - 3e-4)
+            if remaining > 1e-4:
+                time.sleep(remaining - 1e-4)  # the sleep overshoots by up to ~0.1 ms here
             while time.perf_counter() < next_tick:
-                pass
+                time.sleep(0)  # yield the GIL while waiting out the last fraction
             now = time.perf_counter()
             if last is not None:
                 self.periods.append(now - last)
             last = now
             with self.lock:
-                u, ns = self.latest_u, self.latest_ns
-                age = self.sim.now_ns - ns if ns >= 0 else None
-                if age is not None:
-                    self.ages.append(age // period_ns)
-                if age is None or seconds(age) > self.command_timeout:
-                    self.stale += 1
-                    if self.stale == 1 or self.stale % 1000 == 0:
-                        self.get_logger().warning(
-                            f'no torque command newer than {self.command_timeout} s at '
-                            f't = {self.sim.now:.4f} s ({self.stale} stale periods so far); '
-                            f'applying policy {self.policy!r}')
-                    if self.policy == 'zero':
-                        u = u * 0.0
-                self.sim.advance(u)
-            self._publish_state()
+                self._tick(period_ns)
             if self.steps and self.sim.k >= self.steps:
                 self._finish(0, f'{self.scenario.name}: {self.scenario.duration} s simulated')
+
+    def _tick(self, period_ns: int) -> None:
+        u, ns = self.latest_u, self.latest_ns
+        age = self.sim.now_ns - ns if ns >= 0 else None
+        if age is not None:
+            self.ages.append(age // period_ns)
+        if age is None or seconds(age) > self.command_timeout:
+            self.stale += 1
+            if self.stale == 1 or self.stale % 1000 == 0:
+                self.get_logger().warning(
+                    f'no torque command newer than {self.command_timeout} s at '
+                    f't = {self.sim.now:.4f} s ({self.stale} stale periods so far); '
+                    f'applying policy {self.policy!r}')
+            if self.policy == 'zero':
+                u = u * 0.0
+        self.sim.advance(u)
+        self._publish_state()
 
     # -- output --------------------------------------------------------------------------
 
@@ -312,29 +352,55 @@ class SimNode(Node):
     def _finish(self, code: int, message: str) -> None:
         if self.exit_code is not None:
             return
+        self.finished_at = time.perf_counter()
         if code:
             self.get_logger().error(message)
         else:
-            self.get_logger().info(f'{message}; {self.rejected} input(s) refused, '
-                                   f'{self.stale} stale command period(s)')
+            wall = self.finished_at - self.started_at
+            self.get_logger().info(
+                f'{message} in {wall:.2f} s wall (real-time factor {self.sim.now / wall:.2f}); '
+                f'{self.rejected} input(s) refused, {self.stale} stale command period(s)')
         self.exit_code = code
 
     def timing_summary(self) -> dict[str, Any]:
-        """Realtime statistics: |period - T| percentiles (s) and command ages (periods)."""
+        """Run statistics for benchmarks.
+
+        Both modes: simulated and wall seconds from the start of stepping, real-time factor.
+        Realtime: |period - T| percentiles (s) and how old the applied commands were
+        (control periods).
+        """
+        end = self.finished_at or time.perf_counter()
+        wall = end - self.started_at if self.started else 0.0
+        summary: dict[str, Any] = {
+            'mode': self.mode, 'simulated_s': self.sim.now, 'wall_s': wall,
+            'real_time_factor': self.sim.now / wall if wall > 0 else None,
+            'control_period_s': self.scenario.control_period, 'dt_s': self.scenario.dt,
+            'stale_periods': self.stale, 'rejected_inputs': self.rejected}
         period = self.scenario.control_period
-        jitter = sorted(abs(p - period) for p in self.periods)
-        if not jitter:
-            return {}
+        # Statistics over the whole run and without its first WARMUP_S of simulated time
+        # (first callbacks of freshly started processes).
+        skip = int(WARMUP_S / period)
+        for suffix, first in (('', 0), ('_after_warmup', skip)):
+            jitter = sorted(abs(p - period) for p in self.periods[first:])
+            ages = sorted(a for a in self.ages[first:])
+            if not jitter:
+                continue
+            summary.update({
+                f'ticks{suffix}': len(jitter),
+                f'jitter_median_s{suffix}': statistics.median(jitter),
+                f'jitter_p99_s{suffix}': _percentile(jitter, 0.99),
+                f'jitter_max_s{suffix}': jitter[-1],
+                f'command_age_p99_periods{suffix}': _percentile(ages, 0.99) if ages else None,
+                f'command_age_max_periods{suffix}': ages[-1] if ages else None,
+                f'stale_periods{suffix}': sum(1 for a in ages if a * period >
+                                              self.command_timeout) + (
+                    len(jitter) - len(ages))})
+        return summary
 
-        def pct(values: list[float], q: float) -> float:
-            return values[min(len(values) - 1, int(math.ceil(q * len(values))) - 1)]
 
-        ages = sorted(self.ages)
-        return {'ticks': len(self.periods), 'period_s': period,
-                'jitter_median_s': statistics.median(jitter), 'jitter_p99_s': pct(jitter, 0.99),
-                'jitter_max_s': jitter[-1], 'command_age_max_periods': ages[-1] if ages else None,
-                'command_age_p99_periods': pct(ages, 0.99) if ages else None,
-                'stale_periods': self.stale, 'rejected_inputs': self.rejected}
+def _percentile(values: list[Any], q: float) -> Any:
+    """The q-quantile of sorted values (nearest rank)."""
+    return values[min(len(values) - 1, max(0, int(math.ceil(q * len(values))) - 1))]
 
 
 def _multiple(name: str, value: float, base: float) -> int:
@@ -360,6 +426,8 @@ def main(args: list[str] | None = None) -> int:
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor()
         executor.add_node(node)
+        if node.mode == 'realtime':
+            node.run_realtime(executor)
         while rclpy.ok() and node.exit_code is None:
             executor.spin_once(timeout_sec=0.1)
         code = node.exit_code or 0
@@ -367,12 +435,12 @@ def main(args: list[str] | None = None) -> int:
         code = 0
     finally:
         if node is not None:
-            if node.mode == 'realtime':
+            if node.started:
                 summary = node.timing_summary()
-                if summary:
+                if node.mode == 'realtime':
                     node.get_logger().info('realtime timing: ' + json.dumps(summary))
-                    if node.stats_file:
-                        Path(node.stats_file).write_text(json.dumps(summary, indent=1))
+                if node.stats_file:
+                    Path(node.stats_file).write_text(json.dumps(summary, indent=1))
             node.destroy_node()
         rclpy.try_shutdown()
     return code

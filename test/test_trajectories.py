@@ -77,3 +77,13 @@ def test_segment_settled_flags():
     assert move.settled(0.5) and not move.settled(1.2) and move.settled(2.0)
     step = FilteredStep(1.0, 0.01, np.array([1.0]))
     assert step.settled(0.5) and not step.settled(1.05) and step.settled(2.0)
+
+
+def test_vectorised_evaluation_matches_the_scalar_one():
+    channel = Channel(np.array([0.1, -0.2]), 4)
+    channel.add_move_to(1.0, 0.5, [0.3, 0.0])
+    channel.add_step_to(1.2, 0.01, [0.5, 0.5])
+    times = np.linspace(0.5, 2.0, 301)
+    many = channel.evaluate_many(times)
+    for i, t in enumerate(times):
+        np.testing.assert_allclose(many[:, :, i], channel.evaluate(t), rtol=1e-9, atol=1e-9)

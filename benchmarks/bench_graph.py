@@ -1,0 +1,118 @@
+"""Speed of the ROS graph: lockstep real-time factor and realtime-mode timing.
+
+* ``lockstep``: the paper-000 study (I&I) at a 1 ms control period and 0.1 ms integration,
+  simulator and controller as processes, the timeline played by ``hvsa_cmd play``; prints the
+  simulator's real-time factor (median of ``--repeats`` runs).
+* ``realtime``: the simulator on the wall clock at 1 kHz with the controller, for
+  ``--seconds`` (default 60), once with normal scheduling and once under SCHED_FIFO
+  (``realtime_priority``; needs root or CAP_SYS_NICE); prints p50/p99/max of |period - 1 ms|
+  and how old the commands it applied were, in control periods, for the whole run and
+  without its first second.
+
+Each run gets a ROS domain of its own (``--domain``, default 90) and LOCALHOST discovery.
+Usage: ``python benchmarks/bench_graph.py [lockstep|realtime|all] [--repeats 3] [--seconds 60]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import yaml
+
+from hvsa_sim.scenario import resolve_scenario_path
+
+
+def scenario_file(folder: Path, duration: float | None) -> Path:
+    data = yaml.safe_load(resolve_scenario_path('antagonistic_ii').read_text())
+    data['control_period'] = 1e-3
+    data['record_period'] = 1e-3
+    if duration is not None:
+        data['duration'] = duration
+    path = folder / 'bench.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def start(module: str, args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, '-m', module, *args], env=env,
+                            stdout=log.open('wb'), stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def run(mode: str, folder: Path, env: dict[str, str], duration: float | None,
+        priority: int = 0) -> dict:
+    path = scenario_file(folder, duration)
+    stats = folder / f'{mode}_stats.json'
+    ns = ['--ros-args', '-r', '__ns:=/hvsa']
+    controller = start('hvsa_control.controller_node',
+                       [*ns, '-p', f'scenario:={path}', '-p',
+                        f'realtime_priority:={max(priority - 1, 0)}'], env,
+                       folder / 'controller.log')
+    sim = start('hvsa_sim.sim_node', [*ns, '-p', f'scenario:={path}', '-p', f'mode:={mode}',
+                                      '-p', 'min_subscribers:=2', '-p', f'stats_file:={stats}',
+                                      '-p', f'realtime_priority:={priority}'],
+                env, folder / 'sim.log')
+    player = start('hvsa_control.cmd_cli', ['play', str(path), '--scenario', str(path),
+                                            '--wait', '60'], env, folder / 'player.log')
+    try:
+        code = sim.wait(timeout=(duration or 6.0) * 20 + 120)
+        if code != 0:
+            raise RuntimeError(f'simulator exited {code}: {(folder / "sim.log").read_text()}')
+    finally:
+        for proc in (player, controller, sim):
+            if proc.poll() is None:
+                proc.send_signal(2)
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+    return json.loads(stats.read_text())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('what', nargs='?', default='all', choices=('lockstep', 'realtime', 'all'))
+    parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--seconds', type=float, default=60.0, help='realtime run length, s')
+    parser.add_argument('--domain', type=int, default=90)
+    args = parser.parse_args()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        if args.what in ('lockstep', 'all'):
+            rtfs = []
+            for i in range(args.repeats):
+                stats = run('lockstep', folder, env, None)
+                rtfs.append(stats['real_time_factor'])
+                print(f'lockstep run {i + 1}: {stats["simulated_s"]:.1f} s simulated in '
+                      f'{stats["wall_s"]:.2f} s, real-time factor '
+                      f'{stats["real_time_factor"]:.2f}', flush=True)
+            print(f'lockstep, 1 ms control / 0.1 ms integration, paper-000 study (I&I): median '
+                  f'real-time factor {statistics.median(rtfs):.2f} over {len(rtfs)} runs')
+        if args.what in ('realtime', 'all'):
+            for priority in (0, 50):
+                time.sleep(1.0)
+                stats = run('realtime', folder, env, args.seconds, priority)
+                label = 'normal scheduling' if not priority else (
+                    f'SCHED_FIFO {priority} (simulator) / {priority - 1} (controller)')
+                for suffix, what in (('', 'whole run'), ('_after_warmup', 'after the first 1 s')):
+                    print(f'realtime at 1 kHz, {args.seconds:g} s, {label}, {what} '
+                          f'({stats["ticks" + suffix]} ticks): |period - 1 ms| median '
+                          f'{stats["jitter_median_s" + suffix] * 1e3:.3f} ms, p99 '
+                          f'{stats["jitter_p99_s" + suffix] * 1e3:.3f} ms, max '
+                          f'{stats["jitter_max_s" + suffix] * 1e3:.3f} ms; command age p99 '
+                          f'{stats["command_age_p99_periods" + suffix]} period(s), max '
+                          f'{stats["command_age_max_periods" + suffix]}; stale periods '
+                          f'{stats["stale_periods" + suffix]}', flush=True)
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,96 @@
+"""Reference generator: C4 trajectories through waypoints, blending, refused commands."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.errors import InputError
+from hvsa_control.reference import LinkTrajectory, ReferenceGenerator, Waypoint
+from hvsa_control.trajectories import Channel, MOVE_ORDER
+
+
+def model():
+    return AntagonisticJointModel(np.array([[1.0]]), np.array([0.5, 0.5]),
+                                  np.array([[1.0, -1.0]]), np.array([500.0, 500.0]),
+                                  np.array([1.0, 1.0]), np.array([0.001, 0.001]))
+
+
+def test_single_waypoint_is_the_rest_to_rest_move():
+    traj = LinkTrajectory(np.array([0.0]))
+    traj.move_to(2.0, 0.5, [0.2])
+    channel = Channel(np.array([0.0]), 4)
+    channel.add_move_to(2.0, 0.5, [0.2])
+    out = np.zeros((MOVE_ORDER + 1, 1))
+    scale = np.array([[0.2], [1.0], [10.0], [100.0], [1000.0]])
+    for t in np.linspace(1.9, 2.6, 141):
+        np.testing.assert_allclose(traj.evaluate(t, out) / scale, channel.evaluate(t) / scale,
+                                   atol=1e-11)
+
+
+def test_waypoints_give_a_c4_reference_through_every_point():
+    traj = LinkTrajectory(np.array([0.0]))
+    traj.set(1.0, [Waypoint(0.5, np.array([0.1])), Waypoint(1.0, np.array([0.3])),
+                   Waypoint(2.0, np.array([-0.1]))])
+    out = np.zeros((MOVE_ORDER + 1, 1))
+    assert traj.evaluate(1.5, out)[0, 0] == pytest.approx(0.1)
+    assert traj.evaluate(2.0, out)[0, 0] == pytest.approx(0.3)
+    assert traj.evaluate(3.0, out)[0, 0] == pytest.approx(-0.1)
+    # Continuity of value and four derivatives across each knot.
+    for knot in (1.0, 1.5, 2.0, 3.0):
+        before = traj.evaluate(knot - 1e-9, np.zeros_like(out)).copy()
+        after = traj.evaluate(knot + 1e-9, np.zeros_like(out)).copy()
+        # The fourth derivative tends to its knot value linearly (~1e4 / s^5 here).
+        np.testing.assert_allclose(before, after, atol=1e-4)
+    # Interior velocity follows the secants (0.2 rad/s then 0.4 rad/s): their mean.
+    assert traj.evaluate(1.5, out)[1, 0] == pytest.approx(0.3)
+
+
+def test_a_new_trajectory_blends_without_a_jump():
+    traj = LinkTrajectory(np.array([0.0]))
+    traj.move_to(0.0, 1.0, [1.0])
+    mid = traj.evaluate(0.4, np.zeros((MOVE_ORDER + 1, 1))).copy()
+    traj.move_to(0.4, 1.0, [-0.5])
+    before = traj.evaluate(0.4 - 1e-9, np.zeros((MOVE_ORDER + 1, 1))).copy()
+    after = traj.evaluate(0.4 + 1e-9, np.zeros((MOVE_ORDER + 1, 1))).copy()
+    np.testing.assert_allclose(before, mid, atol=1e-6)
+    np.testing.assert_allclose(after, mid, atol=1e-5)
+    assert traj.evaluate(2.0, np.zeros((MOVE_ORDER + 1, 1)))[0, 0] == pytest.approx(-0.5)
+
+
+def test_vectorised_link_evaluation_matches_the_scalar_one():
+    traj = LinkTrajectory(np.array([0.0]))
+    traj.set(1.0, [Waypoint(0.5, np.array([0.1])), Waypoint(1.5, np.array([0.3]))])
+    times = np.linspace(0.0, 3.0, 301)
+    many = traj.evaluate_many(times)
+    for i, t in enumerate(times):
+        np.testing.assert_allclose(many[:, :, i], traj.evaluate(t, np.zeros((5, 1))),
+                                   rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize('points,text', [
+    ([], 'at least one'),
+    ([Waypoint(0.0, np.array([0.1]))], 'strictly greater'),
+    ([Waypoint(0.5, np.array([math.inf]))], 'finite'),
+    ([Waypoint(0.5, np.array([0.1, 0.2]))], 'needs 1'),
+    ([Waypoint(0.5, np.array([0.1]), np.array([1.0]))], 'at rest'),
+])
+def test_bad_waypoints_are_refused_and_change_nothing(points, text):
+    gen = ReferenceGenerator(model(), np.zeros(1))
+    gen.set_pretension(0.0, 0.5, [5 * math.sqrt(2)])
+    with pytest.raises(InputError, match=text):
+        gen.set_trajectory(1.0, points)
+    assert gen.evaluate(2.0).q[0, 0] == 0.0
+
+
+def test_a_motion_the_pretension_cannot_carry_is_refused_and_the_old_one_stays():
+    gen = ReferenceGenerator(model(), np.zeros(1))
+    gen.set_pretension(0.0, 0.5, [5 * math.sqrt(2)])
+    gen.set_trajectory(1.0, [Waypoint(0.5, np.array([0.2]))])
+    with pytest.raises(InputError, match='would push'):
+        gen.set_trajectory(1.2, [Waypoint(0.05, np.array([2.0]))])
+    assert gen.evaluate(3.0).q[0, 0] == pytest.approx(0.2)
+    with pytest.raises(InputError, match='would push'):
+        gen.set_pretension(1.1, 0.1, [0.0])  # would leave the running motion unsupported
+    assert gen.evaluate(3.0).pretension[0, 0] == pytest.approx(5 * math.sqrt(2))
