@@ -128,7 +128,7 @@ def run_graph(scenario_path: Path, name: str, out: Path, env: dict[str, str],
                           '-p', 'lockstep_timeout:=20.0')
         player = graph.start('player', 'hvsa_control.cmd_cli', 'play', str(scenario_path),
                              '--namespace', NAMESPACE, '--scenario', str(scenario_path),
-                             '--wait', '60')
+                             '--wait', '60', '--also-wait-for', 'hvsa_recorder')
         start = time.monotonic()
         first_tick = None
         tty = sys.stderr.isatty()

@@ -1,0 +1,396 @@
+"""What ``hvsa_cmd`` sends, as plain data: validated setpoints and the ``play`` plan.
+
+Nothing here imports rclpy or message types; :mod:`hvsa_control.cmd_cli` turns these objects
+into messages and parameter requests. Everything a user types is checked here, so bad input is
+refused (exit 2) before ROS is touched.
+
+Notation (paper 000 and :mod:`hvsa_control.controller_node`):
+
+* ``q*``: desired link position, rad per joint (``trajectory``);
+* ``w_n``: pretension, N m per null-space direction of the coupling P, i.e. n_tendons -
+  n_joints values (one for the antagonistic joint); w_n >= 0 keeps the tendons pulling;
+* ``tau_ext``: external link torque, N m per joint (``external_torque``);
+* times: simulated seconds on the command line, whole nanoseconds in messages, converted as
+  the simulator stamps its states (``round(t * 1e9)``, then :func:`hvsa_control.clock.split`).
+
+The ``play`` protocol (see :func:`play_plan`): trajectory and external-torque events carry
+their time in header.stamp, so the nodes schedule them and they are sent at once; a pretension
+message has no stamp and is applied when it arrives, so a pretension at t > 0 is sent when the
+simulated time reaches ``at - lead``. A trajectory or torque event that the controller would
+refuse before such a later pretension is there (a tendon would have to push) waits for it: it
+is sent at ``at - lead`` too, still stamped ``at``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Final, Sequence, TYPE_CHECKING, Union
+
+import numpy as np
+
+from hvsa_control.clock import NS_PER_S, seconds
+from hvsa_control.controller import Controller
+from hvsa_control.errors import HvsaError, InputError
+from hvsa_control.reference import Waypoint
+
+if TYPE_CHECKING:
+    from hvsa_sim.scenario import Scenario, TimelineEvent
+
+#: Node names of the two hvsa executables (relative to the namespace).
+CONTROLLER_NODE: Final = 'hvsa_controller'
+SIM_NODE: Final = 'hvsa_sim'
+
+#: Parameters hvsa_cmd sets before a setpoint that the nodes read on arrival.
+PRETENSION_RAMP: Final = 'pretension_ramp_time'
+TORQUE_TIME_CONSTANT: Final = 'external_torque_time_constant'
+
+
+class BadArgument(HvsaError, ValueError):
+    """A command-line argument was refused; nothing is sent (exit code 2).
+
+    Args:
+        argument: the argument as typed, e.g. ``--duration`` or ``VALUE``.
+        problem: what is wrong and what is allowed.
+    """
+
+    def __init__(self, argument: str, problem: str) -> None:
+        self.argument = argument
+        self.problem = problem
+        super().__init__(f'{argument}: {problem}')
+
+
+def to_ns(value: float) -> int:
+    """Whole nanoseconds of ``value`` seconds, rounded as the simulator stamps its states."""
+    return int(round(value * NS_PER_S))
+
+
+def number(argument: str, value: float | str, *, minimum: float | None = None,
+           positive: bool = False, unit: str = '') -> float:
+    """A finite float, optionally ``>= minimum`` or ``> 0``.
+
+    Args:
+        argument: name for the error message.
+        value: the value (a string is parsed).
+        minimum: smallest allowed value (inclusive).
+        positive: require ``> 0``.
+        unit: unit for the error message, e.g. ``'s'``.
+
+    Raises:
+        BadArgument: not a number, not finite, or out of range.
+    """
+    suffix = f' {unit}' if unit else ''
+    unit_in = f' in {unit}' if unit else ''
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise BadArgument(argument, f'expected a number{unit_in}, got {value!r}') from None
+    if not math.isfinite(x):
+        raise BadArgument(argument, f'must be a finite number{unit_in}, got {value!r}')
+    if positive and not x > 0.0:
+        raise BadArgument(argument, f'must be > 0{suffix}, got {x!r}')
+    if minimum is not None and x < minimum:
+        raise BadArgument(argument, f'must be >= {minimum:g}{suffix}, got {x!r}')
+    return x
+
+
+# -- setpoints ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrajectoryPoint:
+    """One point of a JointTrajectory: positions only, so the move ends at rest."""
+
+    time_ns: int                  # ns, time_from_start
+    positions: tuple[float, ...]  # rad, q* per joint (in the order of joint_names)
+
+
+@dataclass(frozen=True)
+class TrajectoryCommand:
+    """A trajectory_msgs/JointTrajectory on ``trajectory``."""
+
+    joint_names: tuple[str, ...]
+    points: tuple[TrajectoryPoint, ...]
+    start_ns: int                 # ns, header.stamp (0: now)
+
+
+@dataclass(frozen=True)
+class PretensionCommand:
+    """A std_msgs/Float64MultiArray on ``pretension``."""
+
+    values: tuple[float, ...]     # N m, w_n per null-space direction
+    ramp: float | None = None     # s, pretension_ramp_time to set first (None: leave it)
+
+
+@dataclass(frozen=True)
+class TorqueCommand:
+    """A sensor_msgs/JointState on ``external_torque`` (effort = tau_ext)."""
+
+    joint_names: tuple[str, ...]
+    values: tuple[float, ...]     # N m, tau_ext per joint
+    stamp_ns: int                 # ns, header.stamp: when the step starts (0: now)
+    time_constant: float | None = None  # s, filter time constant to set first (None: leave)
+
+
+Setpoint = Union[TrajectoryCommand, PretensionCommand, TorqueCommand]
+
+
+def _vector(argument: str, values: Sequence[float | str], names: Sequence[str], what: str,
+            unit: str) -> tuple[float, ...]:
+    if len(values) != len(names):
+        raise BadArgument(argument, f'needs {len(names)} value(s) in {unit}, one per {what} '
+                          f'({", ".join(names)}), got {len(values)}')
+    return tuple(number(argument, v, unit=unit) for v in values)
+
+
+def goal_trajectory(to: Sequence[float | str], duration: float | str, start: float | str,
+                    joint_names: Sequence[str]) -> TrajectoryCommand:
+    """A rest-to-rest move to ``to`` (rad) lasting ``duration`` (s), starting at ``start``.
+
+    Raises:
+        BadArgument: naming ``--to``, ``--duration`` or ``--start``.
+    """
+    positions = _vector('--to', to, joint_names, 'joint', 'rad')
+    time_ns = to_ns(number('--duration', duration, positive=True, unit='s'))
+    if time_ns <= 0:
+        raise BadArgument('--duration', f'must be at least 1 ns, got {duration!r} s')
+    return TrajectoryCommand(tuple(joint_names), (TrajectoryPoint(time_ns, positions),),
+                             _start_ns('--start', start))
+
+
+def waypoint_trajectory(tokens: Sequence[str], start: float | str,
+                        joint_names: Sequence[str]) -> TrajectoryCommand:
+    """Points from ``TIME:POS[,POS...]`` tokens (time_from_start in s, positions in rad).
+
+    Tokens may also hold several whitespace-separated points (one quoted argument).
+
+    Raises:
+        BadArgument: naming ``--waypoints`` (format, count per joint, finite values, strictly
+            increasing times > 0) or ``--start``.
+    """
+    form = (f'TIME:POSITION[,POSITION...] with time_from_start in s and one position in rad '
+            f'per joint ({", ".join(joint_names)})')
+    points: list[TrajectoryPoint] = []
+    for token in ' '.join(tokens).split():
+        time_text, sep, positions_text = token.partition(':')
+        if not sep or not time_text or not positions_text:
+            raise BadArgument('--waypoints', f'{token!r} is not {form}')
+        time_s = number('--waypoints', time_text, positive=True, unit='s')
+        time_ns = to_ns(time_s)
+        if points and time_ns <= points[-1].time_ns:
+            raise BadArgument('--waypoints', f'times must increase strictly; {time_s!r} s '
+                              f'comes after {seconds(points[-1].time_ns)!r} s')
+        if time_ns <= 0:
+            raise BadArgument('--waypoints', f'time {time_text!r} s is below 1 ns')
+        positions = _vector('--waypoints', positions_text.split(','), joint_names, 'joint',
+                            'rad')
+        points.append(TrajectoryPoint(time_ns, positions))
+    if not points:
+        raise BadArgument('--waypoints', f'give at least one point, as {form}')
+    return TrajectoryCommand(tuple(joint_names), tuple(points), _start_ns('--start', start))
+
+
+def pretension_command(values: Sequence[float | str], n_pretension: int,
+                       ramp: float | str | None = None) -> PretensionCommand:
+    """w_n (N m, >= 0): one value for every null-space direction, or one per direction.
+
+    Raises:
+        BadArgument: naming ``VALUE`` (count, finite, >= 0) or ``--ramp`` (finite, > 0).
+    """
+    if len(values) not in (1, n_pretension):
+        raise BadArgument('VALUE', f'give one pretension in N m (used for all '
+                          f'{n_pretension} null-space directions) or {n_pretension}, got '
+                          f'{len(values)}')
+    parsed = tuple(number('VALUE', v, unit='N m') for v in values)
+    if min(parsed) < 0.0:
+        raise BadArgument('VALUE', f'must be >= 0 N m (a negative pretension makes the '
+                          f'tendons push), got {list(parsed)}')
+    if len(parsed) == 1:
+        parsed = parsed * n_pretension
+    ramp_s = None if ramp is None else number('--ramp', ramp, positive=True, unit='s')
+    return PretensionCommand(parsed, ramp_s)
+
+
+def torque_command(values: Sequence[float | str], joint_names: Sequence[str],
+                   at: float | str = 0.0,
+                   time_constant: float | str | None = None) -> TorqueCommand:
+    """An external-torque step to ``values`` (N m per joint) at ``at`` (s; 0: now).
+
+    Raises:
+        BadArgument: naming ``VALUE`` (count, finite), ``--at`` (finite, >= 0) or
+            ``--time-constant`` (finite, >= 0).
+    """
+    tau = _vector('VALUE', values, joint_names, 'joint', 'N m')
+    tc = (None if time_constant is None
+          else number('--time-constant', time_constant, minimum=0.0, unit='s'))
+    return TorqueCommand(tuple(joint_names), tau, _start_ns('--at', at), tc)
+
+
+def _start_ns(argument: str, value: float | str) -> int:
+    return to_ns(number(argument, value, minimum=0.0, unit='s'))
+
+
+# -- play ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ParameterSetting:
+    """A parameter set on a node (name relative to the namespace) before a setpoint."""
+
+    node: str
+    name: str
+    value: float
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    """One timeline event as hvsa_cmd sends it.
+
+    Attributes:
+        index: position of the event in the scenario's timeline (file order).
+        at_ns: event time, ns.
+        send_at_ns: None to send before simulated time starts; else the simulated time (ns)
+            at which it is sent.
+        command: the setpoint.
+        parameters: set (in this order) before the setpoint is published.
+        note: why the event waits, when it is pending for another reason than being a
+            pretension.
+    """
+
+    index: int
+    at_ns: int
+    send_at_ns: int | None
+    command: Setpoint
+    parameters: tuple[ParameterSetting, ...] = ()
+    note: str = ''
+
+    @property
+    def immediate(self) -> bool:
+        return self.send_at_ns is None
+
+    @property
+    def kind(self) -> str:
+        if isinstance(self.command, TrajectoryCommand):
+            return 'trajectory'
+        if isinstance(self.command, PretensionCommand):
+            return 'pretension'
+        return 'external_torque'
+
+
+@dataclass(frozen=True)
+class PlayPlan:
+    """The timeline of a scenario as hvsa_cmd plays it against a running graph.
+
+    Attributes:
+        scenario: scenario name.
+        steps: every event sent, immediate ones first, each group in time order.
+        end_ns: the run's duration, ns; ``play`` keeps following the simulated time until it.
+        skipped: one line per event left out (after the end of the run).
+    """
+
+    scenario: str
+    steps: tuple[PlanStep, ...]
+    end_ns: int
+    skipped: tuple[str, ...] = ()
+
+    @property
+    def immediate(self) -> tuple[PlanStep, ...]:
+        return tuple(s for s in self.steps if s.immediate)
+
+    @property
+    def pending(self) -> tuple[PlanStep, ...]:
+        return tuple(s for s in self.steps if not s.immediate)
+
+    @property
+    def has_torque(self) -> bool:
+        return any(isinstance(s.command, TorqueCommand) for s in self.steps)
+
+
+def _event_command(event: TimelineEvent, at_ns: int, joint_names: tuple[str, ...]
+                   ) -> tuple[Setpoint, tuple[ParameterSetting, ...]]:
+    if event.trajectory is not None:
+        traj = event.trajectory
+        point = TrajectoryPoint(to_ns(traj.duration), tuple(float(v) for v in traj.goal))
+        return TrajectoryCommand(joint_names, (point,), at_ns), ()
+    if event.pretension is not None:
+        pre = event.pretension
+        return (PretensionCommand(tuple(float(v) for v in pre.value), pre.ramp),
+                (ParameterSetting(CONTROLLER_NODE, PRETENSION_RAMP, pre.ramp),))
+    assert event.external_torque is not None
+    tau = event.external_torque
+    tc = tau.time_constant
+    return (TorqueCommand(joint_names, tuple(float(v) for v in tau.value), at_ns, tc),
+            (ParameterSetting(CONTROLLER_NODE, TORQUE_TIME_CONSTANT, tc),
+             ParameterSetting(SIM_NODE, TORQUE_TIME_CONSTANT, tc)))
+
+
+def play_plan(scenario: Scenario, lead: float = 0.0) -> PlayPlan:
+    """The timeline of ``scenario`` as ``hvsa_cmd play`` sends it.
+
+    Events at t = 0 and trajectory / external-torque events are sent before simulated time
+    starts, stamped with their time (the nodes schedule them). A pretension at t > 0 is sent
+    when the simulated time reaches ``at - lead``. The events sent first are applied to a
+    :class:`~hvsa_control.controller.Controller` of the scenario exactly as the controller
+    node applies them before t = 0 (now = 0, start = the stamp); one it refuses (it would need
+    a pretension that comes later) is sent at ``at - lead`` as well. Events after the end of
+    the run are skipped.
+
+    Args:
+        scenario: a validated scenario.
+        lead: how early (simulated s) to send events that wait for the simulated time.
+
+    Raises:
+        BadArgument: ``--lead`` not finite or < 0, or the controller would refuse an event at
+            t = 0 (naming the timeline entry).
+    """
+    lead_ns = to_ns(number('--lead', lead, minimum=0.0, unit='s'))
+    end_ns = to_ns(scenario.duration)
+    names = tuple(scenario.plant.joint_names)
+    dry = scenario.build_controller(with_timeline=False)
+    immediate: list[PlanStep] = []
+    pending: list[PlanStep] = []
+    skipped: list[str] = []
+    for index, event in sorted(enumerate(scenario.timeline), key=lambda item: item[1].at):
+        at_ns = to_ns(event.at)
+        command, parameters = _event_command(event, at_ns, names)
+        if at_ns > end_ns:
+            skipped.append(f'timeline[{index}] ({command_kind(command)} at {event.at} s) '
+                           f'is after the end of the run ({scenario.duration} s)')
+            continue
+        waits = isinstance(command, PretensionCommand) and at_ns > 0
+        note = ''
+        if not waits:
+            try:
+                _apply(dry, command, parameters)
+            except InputError as exc:
+                if isinstance(command, PretensionCommand):
+                    raise BadArgument('SCENARIO', f'the controller would refuse timeline['
+                                      f'{index}] at t = 0: {exc}') from None
+                waits, note = True, f'waits for the pretension: before it, {exc}'
+        step = PlanStep(index, at_ns, max(0, at_ns - lead_ns) if waits else None, command,
+                        parameters, note)
+        (pending if waits else immediate).append(step)
+    return PlayPlan(scenario.name, tuple(immediate + pending), end_ns, tuple(skipped))
+
+
+def command_kind(command: Setpoint) -> str:
+    """``trajectory``, ``pretension`` or ``external_torque``."""
+    return PlanStep(0, 0, None, command).kind
+
+
+def _apply(controller: Controller, command: Setpoint,
+           parameters: Sequence[ParameterSetting]) -> None:
+    """Apply ``command`` as the controller node does before simulated time starts (now = 0).
+
+    Raises:
+        InputError: the controller would refuse it.
+    """
+    values = {p.name: p.value for p in parameters if p.node == CONTROLLER_NODE}
+    if isinstance(command, PretensionCommand):
+        controller.set_pretension(0.0, command.values, values[PRETENSION_RAMP])
+    elif isinstance(command, TrajectoryCommand):
+        controller.set_trajectory(0.0, seconds(command.start_ns), command.joint_names, [
+            Waypoint(seconds(p.time_ns), np.array(p.positions)) for p in command.points])
+    else:
+        controller.set_external_torque(0.0, seconds(command.stamp_ns), command.joint_names,
+                                       command.values, values[TORQUE_TIME_CONSTANT])
