@@ -164,6 +164,9 @@ setup(
             'pytest>=8,<10',
             'colcon-common-extensions>=0.3,<0.4',
             'ros-jazzy-ament-package>=0.16.4,<0.17',
+            'flake8>=7,<8',
+            'flake8-import-order>=0.19,<0.20',
+            'flake8-quotes>=3.4,<4',
         ],
     },
     entry_points={

@@ -60,7 +60,8 @@ def main() -> None:
             assert log.fault is None, log.fault
         wall = statistics.median(walls)
         per_cycle = wall / scenario.control_steps * 1e6
-        print(f'  {name:34s} wall {wall:6.2f} s  per cycle {per_cycle:6.1f} us  real-time factor {scenario.duration / wall:5.2f}  '
+        print(f'  {name:34s} wall {wall:6.2f} s  per cycle {per_cycle:6.1f} us  '
+              f'real-time factor {scenario.duration / wall:5.2f}  '
               f'(all: {", ".join(f"{w:.2f}" for w in walls)} s)')
 
 

@@ -114,5 +114,6 @@ def main() -> None:
                           f'{stats["command_age_max_periods" + suffix]}; stale periods '
                           f'{stats["stale_periods" + suffix]}', flush=True)
 
+
 if __name__ == '__main__':
     main()

@@ -58,7 +58,8 @@ def _vector(name: str, value: object, size: int, minimum: float | None = 0.0,
         bad = array <= minimum if strict else array < minimum
         if np.any(bad):
             rel = '>' if strict else '>='
-            raise ConfigError(name, f'must be {rel} {minimum} for every entry, got {array.tolist()}')
+            raise ConfigError(name, f'must be {rel} {minimum} for every entry, got '
+                              f'{array.tolist()}')
     return array
 
 

@@ -54,7 +54,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from hvsa_control import topics
 from hvsa_control.clock import seconds, split
 from hvsa_control.cmd_plan import BadArgument, command_kind, CONTROLLER_NODE, goal_trajectory
-from hvsa_control.cmd_plan import number, play_plan, PlanStep, PlayPlan
+from hvsa_control.cmd_plan import number, PlanStep, play_plan, PlayPlan
 from hvsa_control.cmd_plan import pretension_command, PRETENSION_RAMP, PretensionCommand
 from hvsa_control.cmd_plan import Setpoint, SIM_NODE, torque_command, TORQUE_TIME_CONSTANT
 from hvsa_control.cmd_plan import TorqueCommand, TrajectoryCommand, waypoint_trajectory
@@ -85,13 +85,13 @@ STATE_QOS: Final = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 
 #: Fast DDS profile for hvsa_cmd's own writers: a heartbeat every 20 ms instead of the default
 #: 3 s, so that the subscribers acknowledge a message within milliseconds.
-FAST_ACK_PROFILE: Final = '''<?xml version="1.0" encoding="UTF-8"?>
+FAST_ACK_PROFILE: Final = """<?xml version="1.0" encoding="UTF-8"?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_writer profile_name="hvsa_cmd_writer" is_default_profile="true">
     <times><heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod></times>
   </data_writer>
 </profiles>
-'''
+"""
 PROFILE_VARIABLES: Final = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 
@@ -590,8 +590,8 @@ class Player:
         for topic in (topics.TRAJECTORY, topics.PRETENSION):
             node.wait_for(topic, [controller])
         needs_sim = plan.has_torque and self.sim_wait
-        present = node.wait_for(topics.EXTERNAL_TORQUE, [controller, *([sim] if needs_sim
-                                                                     else [])])
+        wanted = [controller, sim] if needs_sim else [controller]
+        present = node.wait_for(topics.EXTERNAL_TORQUE, wanted)
         self.sim_present = sim in present
         for step in plan.immediate:
             self._send(step)

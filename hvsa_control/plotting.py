@@ -6,9 +6,8 @@ from pathlib import Path
 from typing import Sequence
 
 import matplotlib
-
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402
+matplotlib.use('Agg')  # no display: before pyplot is imported
+import matplotlib.pyplot as plt  # noqa: E402, I100
 
 from hvsa_control import topics  # noqa: E402
 from hvsa_control.bagio import BagData  # noqa: E402

@@ -242,7 +242,7 @@ def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float
     period = load_scenario(str(paths[laws[0]])).control_period
     if abs(period - PAPER_PERIOD) > 1e-12:
         # The paper's figures hold at its 0.1 ms sample time; at another one they inform.
-        paper = [study.Check(c.claim + f' [at {period:g} s, not the paper\'s 0.1 ms: for '
+        paper = [study.Check(c.claim + f" [at {period:g} s, not the paper's 0.1 ms: for "
                              'information]', c.measured, True) for c in paper]
     checks = paper + compare(ros, offline)
     windows = windows_from_bag(ros_bags[laws[0]])
@@ -275,7 +275,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--laws', nargs='+', default=list(LAWS), metavar='SCENARIO',
                         help=f'scenarios to run on the graph (default: {" ".join(LAWS)})')
     parser.add_argument('--control-period', type=float, metavar='S',
-                        help='run the graph at this control period instead of the paper\'s '
+                        help="run the graph at this control period instead of the paper's "
                         '0.1 ms (e.g. 0.001: ten times fewer round trips)')
     parser.add_argument('--offline', action='store_true',
                         help='run the offline study of all five scenarios instead')
@@ -303,4 +303,3 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == '__main__':
     sys.exit(main())
-

@@ -28,8 +28,8 @@ import yaml
 
 from hvsa_control.antagonistic import AntagonisticJointModel
 from hvsa_control.clock import nanoseconds, seconds
-from hvsa_control.controller import Controller
 from hvsa_control.config import load_dataclass
+from hvsa_control.controller import Controller
 from hvsa_control.errors import ConfigError, HvsaError, InputError
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import gains_from_mapping, Law
@@ -411,5 +411,3 @@ def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None)
                 raise ConfigError(dotted, 'cannot override inside a non-mapping value')
         target[keys[-1]] = value
     return scenario_from_mapping(data, str(path))
-
-

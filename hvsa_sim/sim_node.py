@@ -162,7 +162,7 @@ class SimNode(Node):
         base = load_scenario(name)
         overrides: dict[str, Any] = {}
         for key in ('dt', 'control_period', 'duration'):
-            value = self._declare(key, float(getattr(base, key)), f's; overrides the scenario',
+            value = self._declare(key, float(getattr(base, key)), 's; overrides the scenario',
                                   read_only=True, limits=_range(1e-9, 1e6))
             if value != getattr(base, key):
                 overrides[key] = value

@@ -26,7 +26,7 @@ from hvsa_control.clock import split
 from hvsa_control.cmd_cli import parse_request, stamp_ns_from_cdr, torque_message
 from hvsa_control.cmd_cli import trajectory_message
 from hvsa_control.cmd_plan import BadArgument, CONTROLLER_NODE, ParameterSetting, play_plan
-from hvsa_control.cmd_plan import PretensionCommand, PRETENSION_RAMP, SIM_NODE
+from hvsa_control.cmd_plan import PRETENSION_RAMP, PretensionCommand, SIM_NODE
 from hvsa_control.cmd_plan import TORQUE_TIME_CONSTANT, TorqueCommand, TrajectoryCommand
 from hvsa_control.ros_io import joint_state, SETPOINT, STREAM
 from hvsa_sim.scenario import load_scenario

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from ros_helpers import ros_process, wait_for_subscriptions
 
 from hvsa_control import topics
 from hvsa_control.ros_io import joint_state, SETPOINT, stamp, STREAM
+from ros_helpers import ros_process, wait_for_subscriptions
 
 W_N = 5.0 * math.sqrt(2.0)
 

@@ -11,7 +11,6 @@ import signal
 
 import numpy as np
 import pytest
-from ros_helpers import ros_process, wait_for_subscriptions
 import yaml
 
 from hvsa_control import topics
@@ -20,6 +19,7 @@ from hvsa_control.bagio import read_bag
 from hvsa_control.ros_io import joint_state, SETPOINT, stamp, STREAM
 from hvsa_sim.runner import simulate, write_bag
 from hvsa_sim.scenario import load_scenario
+from ros_helpers import ros_process, wait_for_subscriptions
 
 REPO = Path(__file__).resolve().parent.parent
 W_N = 7.0710678118654755
@@ -96,7 +96,8 @@ def test_lockstep_run_equals_the_offline_run(ros_context, tmp_path, law):
     bag = tmp_path / 'ros_bag'
     ns = ['-r', '__ns:=/hvsa']
     with ros_process('hvsa_control.recorder_node', '--ros-args', *ns, '-p', f'output:={bag}',
-                     '-p', f'scenario:={path}', env=env, log_path=tmp_path / 'recorder.log') as recorder, \
+                     '-p', f'scenario:={path}', env=env,
+                     log_path=tmp_path / 'recorder.log') as recorder, \
             ros_process('hvsa_control.controller_node', '--ros-args', *ns,
                         '-p', f'scenario:={path}', env=env,
                         log_path=tmp_path / 'controller.log') as controller, \
