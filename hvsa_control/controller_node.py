@@ -39,7 +39,7 @@ import sys
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -55,12 +55,8 @@ from hvsa_control.errors import ConfigError, HvsaError, InputError, LawDomainErr
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import MeasuredState
 from hvsa_control.reference import Waypoint
-from hvsa_control.ros_io import CLOCK, joint_state, NameOrder, set_fifo_priority, SETPOINT
-from hvsa_control.ros_io import stamp_ns, STREAM
-
-
-def _range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+from hvsa_control.ros_io import CLOCK, declare, float_range, joint_state, make_executor
+from hvsa_control.ros_io import NameOrder, set_fifo_priority, SETPOINT, stamp_ns, STREAM
 
 
 def _gain_value(value: Any) -> Any:
@@ -111,16 +107,16 @@ class ControllerNode(Node):
             base.timeline, key=lambda e: e.at) if e.external_torque is not None), 0.0)
         self.controller.pretension_ramp = self._declare(
             'pretension_ramp_time', ramp, 's; ramp of a pretension change',
-            limits=_range(1e-3, 600.0))
+            limits=float_range(1e-3, 600.0))
         self.controller.torque_time_constant = self._declare(
             'external_torque_time_constant', tc, 's; filter of external-torque steps',
-            limits=_range(0.0, 10.0))
+            limits=float_range(0.0, 10.0))
         self.torque_limit = self._declare(
             'torque_limit', 0.0, 'N m; |command| is clipped to this (0: no limit)',
-            limits=_range(0.0, 1e5))
+            limits=float_range(0.0, 1e5))
         self.max_jump = self._declare(
             'max_gain_change_jump', 1.0, 'N m; a gain change that moves the command by more '
-            'than this at the current state is refused', limits=_range(0.0, 1e5))
+            'than this at the current state is refused', limits=float_range(0.0, 1e5))
         self.priority = self._declare(
             'realtime_priority', 0, 'SCHED_FIFO priority of the process (1-99; 0: normal '
             'scheduling); needs CAP_SYS_NICE or root', read_only=True)
@@ -128,7 +124,7 @@ class ControllerNode(Node):
             set_fifo_priority(int(self.priority), self.get_logger())
         period = self._declare('diagnostics_period', base.record_period or base.control_period,
                                's; period of reference and diagnostics', read_only=True,
-                               limits=_range(1e-6, 10.0))
+                               limits=float_range(1e-6, 10.0))
         self.diag_period_ns = nanoseconds('diagnostics_period', period)
         self.add_on_set_parameters_callback(self._on_set)
 
@@ -152,8 +148,10 @@ class ControllerNode(Node):
         self.pub_command = self.create_publisher(JointState, topics.TORQUE_COMMAND, STREAM)
         self.pub_reference = self.create_publisher(JointState, topics.REFERENCE, STREAM)
         self.pub_diag = self.create_publisher(JointState, topics.DIAGNOSTICS, STREAM)
-        self.create_subscription(JointState, topics.LINK_STATE, self._on_link, STREAM)
-        self.create_subscription(JointState, topics.MOTOR_STATE, self._on_motor, STREAM)
+        self.create_subscription(JointState, topics.LINK_STATE, self._state_handler(
+            self.link_order, 0, topics.LINK_STATE), STREAM)
+        self.create_subscription(JointState, topics.MOTOR_STATE, self._state_handler(
+            self.motor_order, 1, topics.MOTOR_STATE), STREAM)
         self.create_subscription(JointTrajectory, topics.TRAJECTORY, self._on_trajectory,
                                  SETPOINT)
         self.create_subscription(Float64MultiArray, topics.PRETENSION, self._on_pretension,
@@ -170,12 +168,7 @@ class ControllerNode(Node):
 
     def _declare(self, name: str, default: Any, description: str, read_only: bool = False,
                  limits: list[FloatingPointRange] | None = None) -> Any:
-        descriptor = ParameterDescriptor(description=description, read_only=read_only,
-                                         floating_point_range=limits or [])
-        try:
-            return self.declare_parameter(name, default, descriptor).value
-        except Exception as exc:  # noqa: BLE001  (rclpy raises several types for bad values)
-            raise HvsaError(f'{name}: {exc}') from None
+        return declare(self, name, default, description, read_only, limits)
 
     def _build_law(self, params: dict[str, Any]) -> Any:
         n, m = self.model.n_joints, self.model.n_tendons
@@ -280,25 +273,20 @@ class ControllerNode(Node):
 
     # -- control -------------------------------------------------------------------------
 
-    def _on_link(self, msg: JointState) -> None:
-        try:
-            index = self.link_order.index(msg.name)
-            half = (self.link_order.field(msg.position, index, 'position'),
-                    self.link_order.field(msg.velocity, index, 'velocity'))
-        except InputError as exc:
-            self._refuse_state('link/joint_states', exc)
-            return
-        self._half(stamp_ns(msg.header.stamp), 0, half)
+    def _state_handler(self, order: NameOrder, which: int, topic: str) -> Any:
+        """Callback for one state topic: check it, then hand its half to :meth:`_half`."""
 
-    def _on_motor(self, msg: JointState) -> None:
-        try:
-            index = self.motor_order.index(msg.name)
-            half = (self.motor_order.field(msg.position, index, 'position'),
-                    self.motor_order.field(msg.velocity, index, 'velocity'))
-        except InputError as exc:
-            self._refuse_state('motor/joint_states', exc)
-            return
-        self._half(stamp_ns(msg.header.stamp), 1, half)
+        def on_state(msg: JointState) -> None:
+            try:
+                index = order.index(msg.name)
+                half = (order.field(msg.position, index, 'position'),
+                        order.field(msg.velocity, index, 'velocity'))
+            except InputError as exc:
+                self._refuse_state(topic, exc)
+                return
+            self._half(stamp_ns(msg.header.stamp), which, half)
+
+        return on_state
 
     def _refuse_state(self, what: str, exc: Exception) -> None:
         self.refused_states += 1
@@ -347,16 +335,6 @@ class ControllerNode(Node):
                                  self.saturated], dtype=float)
             self.pub_diag.publish(joint_state(ns, self.diag_names, np.concatenate(
                 (command.diagnostics, counters))))
-
-
-def make_executor() -> Any:
-    """rclpy's EventsExecutor (about 3x less CPU per message here), else the default one."""
-    try:
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    except Exception:  # noqa: BLE001  (an rclpy build without it)
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
 
 
 def _load(name: str) -> Any:

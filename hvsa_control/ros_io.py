@@ -19,11 +19,12 @@ from typing import Any, Sequence
 
 from builtin_interfaces.msg import Time
 import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from hvsa_control.clock import join, split
-from hvsa_control.errors import InputError
+from hvsa_control.errors import HvsaError, InputError
 
 FloatArray = np.ndarray
 
@@ -111,3 +112,42 @@ def set_fifo_priority(priority: int, logger: Any) -> bool:
         return False
     logger.info(f'running under SCHED_FIFO, priority {priority}')
     return True
+
+
+def float_range(low: float, high: float) -> list[FloatingPointRange]:
+    """A ParameterDescriptor range [low, high] that rclpy enforces."""
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+def int_range(low: int, high: int) -> list[IntegerRange]:
+    return [IntegerRange(from_value=low, to_value=high, step=1)]
+
+
+def declare(node: Any, name: str, default: Any, description: str, read_only: bool = False,
+            limits: list[FloatingPointRange] | None = None,
+            int_limits: list[IntegerRange] | None = None) -> Any:
+    """Declare a parameter with a descriptor and return its value (an override if given).
+
+    Raises:
+        HvsaError: the given value has the wrong type or is out of range (names the parameter).
+    """
+    descriptor = ParameterDescriptor(description=description, read_only=read_only,
+                                     floating_point_range=limits or [],
+                                     integer_range=int_limits or [])
+    try:
+        return node.declare_parameter(name, default, descriptor).value
+    except Exception as exc:  # noqa: BLE001  (rclpy raises several types for bad values)
+        raise HvsaError(f'{name}: {exc}') from None
+
+
+def make_executor() -> Any:
+    """rclpy's EventsExecutor (about 3x less CPU per message here), else the default one.
+
+    Spin it with ``spin_once`` in a loop: its ``spin()`` delivered no callbacks here.
+    """
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    except Exception:  # noqa: BLE001  (an rclpy build without it)
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()

@@ -41,7 +41,7 @@ import threading
 import time
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -53,18 +53,15 @@ from sensor_msgs.msg import JointState
 from hvsa_control import topics
 from hvsa_control.clock import nanoseconds, seconds
 from hvsa_control.errors import HvsaError, InputError
-from hvsa_control.ros_io import CLOCK, joint_state, NameOrder, set_fifo_priority, SETPOINT
-from hvsa_control.ros_io import stamp, stamp_ns, STREAM
+from hvsa_control.ros_io import CLOCK, declare, float_range, int_range, joint_state
+from hvsa_control.ros_io import make_executor, NameOrder, set_fifo_priority, SETPOINT, stamp
+from hvsa_control.ros_io import stamp_ns, STREAM
 from hvsa_sim.scenario import load_scenario, Scenario
 
 MODES = ('lockstep', 'realtime')
 WARMUP_S = 1.0  # s of simulated time left out of the '_after_warmup' timing statistics
 POLICIES = ('zero', 'hold')
 PLANT_VECTORS = ('motor_inertia', 'tendon_stiffness', 'tendon_gamma', 'motor_friction')
-
-
-def _range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
 
 
 class SimNode(Node):
@@ -81,14 +78,14 @@ class SimNode(Node):
         publish_period = self._declare(
             'publish_period', sc.record_period or sc.control_period,
             's; period of spring/torques and /clock, a multiple of control_period',
-            read_only=True, limits=_range(1e-6, 10.0))
+            read_only=True, limits=float_range(1e-6, 10.0))
         self.publish_every = _multiple('publish_period', publish_period, sc.control_period)
         self.lockstep_timeout = self._declare(
             'lockstep_timeout', 5.0, 'wall s a lockstep step may wait for its command',
-            limits=_range(0.01, 3600.0))
+            limits=float_range(0.01, 3600.0))
         self.command_timeout = self._declare(
             'command_timeout', 0.005, 'simulated s after which a realtime command is stale',
-            limits=_range(1e-6, 10.0))
+            limits=float_range(1e-6, 10.0))
         self.policy = self._declare('stale_command_policy', 'zero',
                                     'zero (no motor torque) or hold (keep the last one)')
         if self.policy not in POLICIES:
@@ -97,16 +94,16 @@ class SimNode(Node):
         self.min_subscribers = self._declare(
             'min_subscribers', 1, 'lockstep starts when this many link/joint_states readers '
             'are matched', read_only=True,
-            int_limits=[IntegerRange(from_value=0, to_value=100, step=1)])
+            int_limits=int_range(0, 100))
         first_tc = next((e.external_torque.time_constant for e in sorted(
             sc.timeline, key=lambda e: e.at) if e.external_torque is not None), 0.0)
         self.torque_tc = self._declare('external_torque_time_constant', first_tc,
                                        's; first-order filter of external torque steps',
-                                       limits=_range(0.0, 10.0))
+                                       limits=float_range(0.0, 10.0))
         self.priority = self._declare(
             'realtime_priority', 0, 'realtime: SCHED_FIFO priority of the process (1-99; 0: '
             'normal scheduling); needs CAP_SYS_NICE or root', read_only=True,
-            int_limits=[IntegerRange(from_value=0, to_value=99, step=1)])
+            int_limits=int_range(0, 99))
         self.stats_file = self._declare('stats_file', '',
                                         'write run and timing statistics (JSON) here at exit',
                                         read_only=True)
@@ -148,13 +145,7 @@ class SimNode(Node):
     def _declare(self, name: str, default: Any, description: str, read_only: bool = False,
                  limits: list[FloatingPointRange] | None = None,
                  int_limits: list[IntegerRange] | None = None) -> Any:
-        descriptor = ParameterDescriptor(description=description, read_only=read_only,
-                                         floating_point_range=limits or [],
-                                         integer_range=int_limits or [])
-        try:
-            return self.declare_parameter(name, default, descriptor).value
-        except Exception as exc:  # noqa: BLE001  (rclpy raises several types for bad values)
-            raise HvsaError(f'{name}: {exc}') from None
+        return declare(self, name, default, description, read_only, limits, int_limits)
 
     def _load(self) -> Scenario:
         name = self._declare('scenario', 'antagonistic_ii',
@@ -163,7 +154,7 @@ class SimNode(Node):
         overrides: dict[str, Any] = {}
         for key in ('dt', 'control_period', 'duration'):
             value = self._declare(key, float(getattr(base, key)), 's; overrides the scenario',
-                                  read_only=True, limits=_range(1e-9, 1e6))
+                                  read_only=True, limits=float_range(1e-9, 1e6))
             if value != getattr(base, key):
                 overrides[key] = value
         for key in PLANT_VECTORS:
@@ -423,8 +414,7 @@ def main(args: list[str] | None = None) -> int:
         except HvsaError as exc:
             print(f'hvsa_sim: error: {exc}', file=sys.stderr)
             return 2
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
+        executor = make_executor()
         executor.add_node(node)
         if node.mode == 'realtime':
             node.run_realtime(executor)
