@@ -103,14 +103,23 @@ class NameOrder:
 
 
 def set_fifo_priority(priority: int, logger: Any) -> bool:
-    """Run this process's threads created from now on under SCHED_FIFO at ``priority``."""
+    """Put every thread of this process, and those it creates later, under SCHED_FIFO.
+
+    The middleware's receive threads exist already when a node reads its parameters, so each
+    thread listed in /proc/self/task is switched, not only the calling one.
+    """
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        tasks = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tasks = [0]
+    try:
+        for tid in tasks:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
     except (PermissionError, OSError, AttributeError) as exc:
         logger.warning(f'realtime_priority {priority}: cannot switch to SCHED_FIFO ({exc}); '
                        'running with normal scheduling (needs root or CAP_SYS_NICE)')
         return False
-    logger.info(f'running under SCHED_FIFO, priority {priority}')
+    logger.info(f'running under SCHED_FIFO, priority {priority} ({len(tasks)} threads)')
     return True
 
 
