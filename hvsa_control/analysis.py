@@ -124,8 +124,7 @@ def compute_metrics(bag: BagData, windows: Windows | None = None) -> RunMetrics:
 
 
 def _fmt(value: float, spec: str = '.3e') -> str:
-    return 'n/a' if value is None or (isinstance(value, float) and math.isnan(value)) \
-        else format(value, spec)
+    return 'n/a' if math.isnan(value) else format(value, spec)
 
 
 COLUMNS = ('run', 'law', 'max |e| [2,4) s (rad)', 'RMS e (rad)', 'deflection (rad)',

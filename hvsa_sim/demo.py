@@ -110,6 +110,7 @@ def run_graph(scenario_path: Path, name: str, out: Path, env: dict[str, str],
     """One lockstep run of the ROS graph; returns the recorded bag and the wall time of the
     simulated part (from the first tick of simulated time to the end)."""
     rclpy, node, latest = clock
+    latest[0] = 0.0  # the previous run's last tick
     scenario = load_scenario(str(scenario_path))
     logs = out / 'logs' / name
     logs.mkdir(parents=True)

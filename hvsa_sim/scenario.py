@@ -340,9 +340,8 @@ def event_time(at: float) -> float:
     return seconds(round(at * 1e9))
 
 
-def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario:
+def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
     """Validate a mapping as a Scenario. Raises ConfigError naming the key."""
-    del source
     return load_dataclass(Scenario, data)
 
 
@@ -410,4 +409,4 @@ def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None)
             if not isinstance(target, dict):
                 raise ConfigError(dotted, 'cannot override inside a non-mapping value')
         target[keys[-1]] = value
-    return scenario_from_mapping(data, str(path))
+    return scenario_from_mapping(data)
