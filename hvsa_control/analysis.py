@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from hvsa_control import topics
-from hvsa_control.bagio import BagData
+from hvsa_control.bagio import align, BagData
 
 FloatArray = np.ndarray
 
@@ -93,8 +93,7 @@ def compute_metrics(bag: BagData, windows: Windows | None = None) -> RunMetrics:
     if diag is not None:
         diag = diag.before(windows.end)
     # Align reference and state on the stamps both carry (same control instants).
-    common, i_link, i_ref = np.intersect1d(np.round(link.t, 9), np.round(ref.t, 9),
-                                           return_indices=True)
+    common, i_link, i_ref = align(link, ref)
     error = link.position[i_link, 0] - ref.position[i_ref, 0]
     t = common
     start, end = windows.tracking

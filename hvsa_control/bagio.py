@@ -161,6 +161,15 @@ class Series:
         return int(np.argmin(np.abs(self.t - t)))
 
 
+def align(a: Series, b: Series) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Stamps two series share, with the index of each in ``a`` and in ``b``.
+
+    A recorded graph publishes states every control period and the reference every
+    diagnostics period; comparing them sample by sample needs the common stamps.
+    """
+    return np.intersect1d(np.round(a.t, 9), np.round(b.t, 9), return_indices=True)
+
+
 @dataclass
 class BagData:
     """All hvsa topics of one bag."""

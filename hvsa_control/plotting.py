@@ -10,7 +10,7 @@ matplotlib.use('Agg')  # no display: before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402, I100
 
 from hvsa_control import topics  # noqa: E402
-from hvsa_control.bagio import BagData  # noqa: E402
+from hvsa_control.bagio import align, BagData  # noqa: E402
 
 
 def plot_runs(bags: Sequence[BagData], path: Path | str, title: str = '') -> Path:
@@ -34,24 +34,27 @@ def plot_runs(bags: Sequence[BagData], path: Path | str, title: str = '') -> Pat
             ax_ref.plot(ref.t, ref.position[:, 0], 'k-', label='xi1* (rad)')
             if topics.PRETENSION in bag.series:
                 pre = bag.topic(topics.PRETENSION)
-                # A recorded graph has the pretension commands only: draw them as steps.
+                # A recorded graph has the commands only (not the ramps): steps.
                 t_end = max(ref.t[-1], pre.t[-1])
                 ax_ref2.step(list(pre.t) + [t_end], list(pre.data[:, 0]) + [pre.data[-1, 0]],
                              'C1--', where='post', label='w_n (N m)')
             if topics.EXTERNAL_TORQUE in bag.series:
                 tau = bag.topic(topics.EXTERNAL_TORQUE)
-                ax_ref2.plot(tau.t, tau.effort[:, 0], 'C2:', label='tau_ext (N m)')
+                t_end = max(ref.t[-1], tau.t[-1])
+                ax_ref2.step([0.0] + list(tau.t) + [t_end],
+                             [0.0] + list(tau.effort[:, 0]) + [tau.effort[-1, 0]], 'C2:',
+                             where='post', label='tau_ext (N m)')
         ax_pos.plot(link.t, link.position[:, 0], color=c, label=f'{label}: q')
         for j in range(motor.position.shape[1]):
             ax_pos.plot(motor.t, motor.position[:, j], color=c, ls='--', lw=0.8,
                         label=f'{label}: theta_{j + 1}' if j == 0 else None)
-        n = min(len(link.t), len(ref.t))
-        ax_err.plot(link.t[:n], link.position[:n, 0] - ref.position[:n, 0], color=c,
+        t, i_link, i_ref = align(link, ref)
+        ax_err.plot(t, link.position[i_link, 0] - ref.position[i_ref, 0], color=c,
                     label=label)
-        n = min(len(motor.t), len(ref.t))
+        t, i_motor, i_ref = align(motor, ref)
         for j in range(motor.position.shape[1]):
             sign = 1.0 if j == 0 else -1.0  # P^T xi1* for P = [1, -1]
-            ax_mot.plot(motor.t[:n], sign * ref.position[:n, 0] - motor.position[:n, j],
+            ax_mot.plot(t, sign * ref.position[i_ref, 0] - motor.position[i_motor, j],
                         color=c, ls='-' if j == 0 else '--', lw=0.8,
                         label=f'{label}: motor {j + 1}')
         command = bag.series.get(topics.TORQUE_COMMAND, motor)

@@ -114,3 +114,12 @@ def test_cli_runs_and_analyzes(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert figure.stat().st_size > 10_000
     assert (tmp_path / 't.md').read_text().startswith('| run |')
+
+
+def test_align_pairs_series_recorded_at_different_rates():
+    from hvsa_control.bagio import align, Series
+    fast = Series(t=np.arange(0, 1.0, 1e-4), position=np.arange(10000.0)[:, None])
+    slow = Series(t=np.arange(0, 1.0, 1e-3), position=np.arange(1000.0)[:, None])
+    t, i_fast, i_slow = align(fast, slow)
+    assert len(t) == 1000
+    np.testing.assert_array_equal(fast.position[i_fast, 0], 10.0 * slow.position[i_slow, 0])
