@@ -92,8 +92,8 @@ class SimNode(Node):
             raise HvsaError(f'stale_command_policy: got {self.policy!r}; allowed: '
                             f'{", ".join(POLICIES)}')
         self.min_subscribers = self._declare(
-            'min_subscribers', 1, 'lockstep starts when this many link/joint_states readers '
-            'are matched', read_only=True,
+            'min_subscribers', 1, 'stepping starts when this many readers of both state topics '
+            '(and a command writer) are matched', read_only=True,
             int_limits=int_range(0, 100))
         first_tc = next((e.external_torque.time_constant for e in sorted(
             sc.timeline, key=lambda e: e.at) if e.external_torque is not None), 0.0)
