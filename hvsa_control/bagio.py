@@ -73,8 +73,8 @@ class RunBagWriter:
     def __enter__(self) -> RunBagWriter:
         self._writer.open()
         for topic, msgtype in topics.MESSAGE_TYPES.items():
-            if topic == topics.TRAJECTORY:
-                continue
+            if msgtype not in (topics.JOINT_STATE_TYPE, topics.FLOAT_ARRAY_TYPE):
+                continue  # commands and refusals: an offline run has none to record
             self._connections[topic] = self._writer.add_connection(
                 topics.absolute(topic, self._namespace), msgtype, typestore=self._store)
         return self

@@ -48,7 +48,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.utilities import remove_ros_args
 from rclpy.validate_namespace import validate_namespace
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from hvsa_control import topics
@@ -92,6 +92,8 @@ FAST_ACK_PROFILE: Final = """<?xml version="1.0" encoding="UTF-8"?>
   </data_writer>
 </profiles>
 """
+#: s hvsa_cmd waits after an acknowledged setpoint for the controller to refuse it.
+REFUSAL_WAIT: Final = 0.3
 PROFILE_VARIABLES: Final = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 
@@ -366,9 +368,14 @@ class CommandNode(Node):
         self.publishers_by_topic: dict[str, Publisher] = {}
         self.last_set: dict[tuple[str, str], float] = {}
         self.duplicates_noted: set[str] = set()
-        from hvsa_control.controller_node import make_executor
+        from hvsa_control.ros_io import make_executor
         self.spinner = make_executor()
         self.spinner.add_node(self)
+        # The controller says why it refuses a setpoint; collect that after each send.
+        self.refusals: list[str] = []
+        self.refusal_sub = self.create_subscription(
+            String, topics.absolute(topics.REFUSALS, request.namespace),
+            lambda msg: self.refusals.append(msg.data), SETPOINT)
 
     # -- graph ---------------------------------------------------------------------------
 
@@ -494,6 +501,39 @@ class CommandNode(Node):
 
     # -- publishing ----------------------------------------------------------------------
 
+    def listen_for_refusals(self, timeout: float = 2.0) -> None:
+        """Wait until the controller's refusal writer is matched (if it has one)."""
+        topic = topics.absolute(topics.REFUSALS, self.request.namespace)
+        end = time.monotonic() + timeout
+        while (self.count_publishers(topic) and not self.refusal_sub.get_publisher_count()
+               and time.monotonic() < end):
+            self.spinner.spin_once(timeout_sec=0.02)
+
+    def refusal_after(self, seen: int, kind: str, wait: float = REFUSAL_WAIT) -> str | None:
+        """The controller's reason if it refused a ``kind`` setpoint after ``seen`` refusals.
+
+        The controller checks a setpoint in the callback that receives it, so a refusal
+        follows the acknowledgement within milliseconds; this waits ``wait`` s for one. If the
+        controller publishes no refusals (an older one), nothing is waited for.
+        """
+        topic = topics.absolute(topics.REFUSALS, self.request.namespace)
+        if not self.count_publishers(topic):
+            return None
+        end = time.monotonic() + wait
+        while True:
+            for text in self.refusals[seen:]:
+                if text.startswith(f'{kind}:'):
+                    return text[len(kind) + 1:].strip()
+            if time.monotonic() >= end:
+                return None
+            self.spinner.spin_once(timeout_sec=0.02)
+
+    def collect_refusals(self, wait: float = REFUSAL_WAIT) -> None:
+        """Spin ``wait`` s so that refusals of what was just sent arrive."""
+        end = time.monotonic() + wait
+        while time.monotonic() < end:
+            self.spinner.spin_once(timeout_sec=0.02)
+
     def send(self, command: Setpoint, prefix: str = '') -> None:
         """Publish ``command``, wait for the acknowledgements, print one line.
 
@@ -537,8 +577,22 @@ def run_setpoint(node: CommandNode, command: Setpoint) -> int:
         node.wait_for(topic, [controller])
         if isinstance(command, PretensionCommand) and command.ramp is not None:
             node.set_parameter(controller, PRETENSION_RAMP, command.ramp)
+    node.listen_for_refusals()
+    refusals = len(node.refusals)
     node.send(command)
+    reason = node.refusal_after(refusals, setpoint_kind(command))
+    if reason is not None:
+        print(f'{PROG}: error: the controller refused the {setpoint_kind(command)}: {reason}',
+              file=sys.stderr)
+        return 1
     return 0
+
+
+def setpoint_kind(command: Setpoint) -> str:
+    """The word the controller uses for this kind of setpoint in a refusal."""
+    if isinstance(command, TorqueCommand):
+        return 'external_torque'
+    return 'pretension' if isinstance(command, PretensionCommand) else 'trajectory'
 
 
 class Player:
@@ -593,8 +647,18 @@ class Player:
         wanted = [controller, sim] if needs_sim else [controller]
         present = node.wait_for(topics.EXTERNAL_TORQUE, wanted)
         self.sim_present = sim in present
+        node.listen_for_refusals()
         for step in plan.immediate:
             self._send(step)
+        # A refused event would make the run something else than the scenario: stop here.
+        if node.count_publishers(topics.absolute(topics.REFUSALS, node.request.namespace)):
+            node.collect_refusals()
+        for kind in ('pretension', 'trajectory', 'external_torque'):
+            reason = node.refusal_after(0, kind, wait=0.0)
+            if reason is not None:
+                print(f'{PROG}: error: the controller refused a {kind} of the timeline: '
+                      f'{reason}', file=sys.stderr)
+                return 1
         pending = self.pending
         if pending:
             self._set(pending[0])  # read by the node on arrival only: safe to set early

@@ -16,7 +16,9 @@ Subscribes (relative names; QoS in :mod:`hvsa_control.ros_io`):
 
 Publishes ``motor/torque_command`` for every state, and ``reference`` and
 ``controller/diagnostics`` every ``diagnostics_period``. The diagnostics carry the law's named
-values plus the input counters (``refused_inputs``, ``refused_states``, ``saturated``).
+values plus the input counters (``refused_inputs``, ``refused_states``, ``saturated``). Each
+refused setpoint also goes out as a std_msgs/String on ``controller/refusals`` with its reason
+(``hvsa_cmd`` reports it).
 
 Every input is checked before use (names and sizes against the configured robot, finite
 values, increasing times, a pretension and motion that keep the tendons pulling); a refused
@@ -46,7 +48,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from hvsa_control import topics
@@ -148,6 +150,7 @@ class ControllerNode(Node):
         self.pub_command = self.create_publisher(JointState, topics.TORQUE_COMMAND, STREAM)
         self.pub_reference = self.create_publisher(JointState, topics.REFERENCE, STREAM)
         self.pub_diag = self.create_publisher(JointState, topics.DIAGNOSTICS, STREAM)
+        self.pub_refusals = self.create_publisher(String, topics.REFUSALS, SETPOINT)
         self.create_subscription(JointState, topics.LINK_STATE, self._state_handler(
             self.link_order, 0, topics.LINK_STATE), STREAM)
         self.create_subscription(JointState, topics.MOTOR_STATE, self._state_handler(
@@ -230,6 +233,7 @@ class ControllerNode(Node):
         self.get_logger().warning(
             f'{what} refused ({self.controller.counters.total_refused} input(s) refused so '
             f'far); the last valid reference stays: {exc}')
+        self.pub_refusals.publish(String(data=f'{what}: {exc}'))
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock_started = True

@@ -21,10 +21,13 @@ PRETENSION: Final = 'pretension'
 EXTERNAL_TORQUE: Final = 'external_torque'
 DIAGNOSTICS: Final = 'controller/diagnostics'
 TRAJECTORY: Final = 'trajectory'
+#: Why the controller refused a setpoint, one std_msgs/String per refusal (for hvsa_cmd).
+REFUSALS: Final = 'controller/refusals'
 
 JOINT_STATE_TYPE: Final = 'sensor_msgs/msg/JointState'
 FLOAT_ARRAY_TYPE: Final = 'std_msgs/msg/Float64MultiArray'
 TRAJECTORY_TYPE: Final = 'trajectory_msgs/msg/JointTrajectory'
+STRING_TYPE: Final = 'std_msgs/msg/String'
 
 #: Every topic hvsa publishes, with its message type (rosbags spelling).
 MESSAGE_TYPES: Final[dict[str, str]] = {
@@ -37,6 +40,7 @@ MESSAGE_TYPES: Final[dict[str, str]] = {
     EXTERNAL_TORQUE: JOINT_STATE_TYPE,
     DIAGNOSTICS: JOINT_STATE_TYPE,
     TRAJECTORY: TRAJECTORY_TYPE,
+    REFUSALS: STRING_TYPE,
 }
 
 

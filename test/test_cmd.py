@@ -385,6 +385,13 @@ def test_one_shot_commands_reach_the_controller(ros_context: RosTestContext,
                 msg.points[0].time_from_start.nanosec) == (0, 500_000_000)
         proc.wait_for_log('trajectory with 1 point.s. accepted, start t = 2.0000 s')
 
+        # A move the tendons cannot carry: the controller refuses it, hvsa_cmd says why.
+        fast = run_cmd(env, 'trajectory', '--to', '3.0', '--duration', '0.05', '--start', '3',
+                       *also)
+        assert fast.returncode == 1, fast.stdout + fast.stderr
+        assert 'the controller refused the trajectory' in fast.stderr
+        assert 'would push' in fast.stderr
+
         pushed = run_cmd(env, 'torque', '1.0', '--time-constant', '0.02', '--at', '4', *also)
         assert pushed.returncode == 0, pushed.stderr
         msg = probe.wait_for(topics.EXTERNAL_TORQUE, 1)

@@ -49,8 +49,8 @@ def test_bag_holds_every_topic_at_the_record_rate(runs):
     assert (path / 'metadata.yaml').is_file()
     bag = read_bag(path)
     expected = int(round(1.5 / 1e-3))
-    for topic in topics.MESSAGE_TYPES:
-        if topic == topics.TRAJECTORY:
+    for topic, kind in topics.MESSAGE_TYPES.items():
+        if kind not in (topics.JOINT_STATE_TYPE, topics.FLOAT_ARRAY_TYPE):
             continue
         assert len(bag.topic(topic).t) == expected, topic
     link = bag.topic(topics.LINK_STATE)
