@@ -123,3 +123,19 @@ def test_align_pairs_series_recorded_at_different_rates():
     t, i_fast, i_slow = align(fast, slow)
     assert len(t) == 1000
     np.testing.assert_array_equal(fast.position[i_fast, 0], 10.0 * slow.position[i_slow, 0])
+
+
+def test_cli_reports_a_law_fault_with_exit_1_and_keeps_the_bag(tmp_path):
+    """A state the I&I law cannot handle (it would need a pushing tendon) stops the run."""
+    bag = tmp_path / 'bag'
+    proc = subprocess.run(
+        [sys.executable, '-m', 'hvsa_sim.scenario_cli', 'run', 'antagonistic_ii', '--bag',
+         str(bag), '--quiet', '--set', 'plant.initial.q=[5.0]', '--set', 'duration=0.01',
+         '--set', 'timeline=[{at: 0.0, pretension: {value: [1.0], ramp: 0.5}}]'],
+        capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    assert "FAULT: law 'ii' stopped at t = " in proc.stderr and 'push' in proc.stderr
+    data = read_bag(bag)
+    assert data.custom['hvsa.fault'].startswith("law 'ii' stopped")
+    link = data.topic(topics.LINK_STATE)
+    assert 0 < len(link.t) < 10 and np.isfinite(link.position).all()
