@@ -167,6 +167,7 @@ setup(
             'flake8>=7,<8',
             'flake8-import-order>=0.19,<0.20',
             'flake8-quotes>=3.4,<4',
+            'mypy>=2.4,<3',
         ],
     },
     entry_points={

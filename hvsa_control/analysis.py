@@ -72,9 +72,7 @@ def windows_from_bag(bag: BagData, fallback: Windows | None = None) -> Windows:
     return fallback or Windows()
 
 
-def _diag_max(names: list[str], values: FloatArray | None, prefix: str) -> float:
-    if values is None:
-        return math.nan
+def _diag_max(names: list[str], values: FloatArray, prefix: str) -> float:
     cols = [i for i, n in enumerate(names) if n.startswith(prefix)]
     if not cols or values.size == 0:
         return math.nan

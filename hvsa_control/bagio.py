@@ -121,6 +121,10 @@ class RunBagWriter:
         self._writer.write(connection, int(round(t * 1e9)), data)
 
 
+def _no_rows() -> FloatArray:
+    return np.zeros((0, 0))
+
+
 @dataclass
 class Series:
     """One topic of a bag as arrays (rows: messages in stamp order).
@@ -128,15 +132,16 @@ class Series:
     Attributes:
         t: header stamp in s (bag time for unstamped messages).
         names: JointState names (empty for arrays).
-        position, velocity, effort: (messages, names) arrays; ``data`` for Float64MultiArray.
+        position, velocity, effort: (messages, names) arrays of a JointState topic; ``data``
+            of a Float64MultiArray topic. Fields a topic does not have are empty.
     """
 
     t: FloatArray
     names: list[str] = field(default_factory=list)
-    position: FloatArray | None = None
-    velocity: FloatArray | None = None
-    effort: FloatArray | None = None
-    data: FloatArray | None = None
+    position: FloatArray = field(default_factory=_no_rows)
+    velocity: FloatArray = field(default_factory=_no_rows)
+    effort: FloatArray = field(default_factory=_no_rows)
+    data: FloatArray = field(default_factory=_no_rows)
 
     def column(self, name: str, kind: str = 'position') -> FloatArray:
         if name not in self.names:
@@ -150,8 +155,8 @@ class Series:
             return self
         keep = self.t < end - 1e-12
 
-        def cut(values: FloatArray | None) -> FloatArray | None:
-            return None if values is None else values[keep]
+        def cut(values: FloatArray) -> FloatArray:
+            return values[keep] if len(values) == len(self.t) else values
 
         return Series(self.t[keep], self.names, cut(self.position), cut(self.velocity),
                       cut(self.effort), cut(self.data))
@@ -229,7 +234,7 @@ def read_bag(path: Path | str, wanted: Iterable[str] | None = None) -> BagData:
             for conn, timestamp, raw in reader.messages(connections=[c for c, _ in
                                                                      connections]):
                 name = by_id[conn.id]
-                msg = reader.deserialize(raw, conn.msgtype)
+                msg: Any = reader.deserialize(raw, conn.msgtype)
                 bucket = collected.setdefault(name, {'t': [], 'names': [], 'position': [],
                                                      'velocity': [], 'effort': [],
                                                      'data': []})
@@ -251,10 +256,7 @@ def read_bag(path: Path | str, wanted: Iterable[str] | None = None) -> BagData:
     for name, b in collected.items():
         t = np.asarray(b['t'])
         order = np.argsort(t, kind='stable')
-        series[name] = Series(
-            t=t[order], names=b['names'],
-            position=_stack(b['position'])[order] if b['position'] else None,
-            velocity=_stack(b['velocity'])[order] if b['velocity'] else None,
-            effort=_stack(b['effort'])[order] if b['effort'] else None,
-            data=_stack(b['data'])[order] if b['data'] else None)
+        rows = {key: _stack(b[key])[order] if b[key] else _no_rows()
+                for key in ('position', 'velocity', 'effort', 'data')}
+        series[name] = Series(t=t[order], names=b['names'], **rows)
     return BagData(path, series, _custom_data(path))

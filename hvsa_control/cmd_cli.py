@@ -375,7 +375,10 @@ class CommandNode(Node):
         self.refusals: list[str] = []
         self.refusal_sub = self.create_subscription(
             String, topics.absolute(topics.REFUSALS, request.namespace),
-            lambda msg: self.refusals.append(msg.data), SETPOINT)
+            self._on_refusal, SETPOINT)
+
+    def _on_refusal(self, msg: String) -> None:
+        self.refusals.append(msg.data)
 
     # -- graph ---------------------------------------------------------------------------
 

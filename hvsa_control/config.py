@@ -43,7 +43,7 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ConfigError(path, f'expected a mapping, got {_describe(value)}')
-        return load_dataclass(tp, value, path)
+        return load_dataclass(typing.cast(type, tp), value, path)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(path, f'expected a number, got {_describe(value)}')
@@ -96,7 +96,7 @@ def load_dataclass(cls: type[T], data: Mapping[str, Any], path: str = '') -> T:
     if not isinstance(data, Mapping):
         raise ConfigError(path or '<top level>', f'expected a mapping, got {_describe(data)}')
     hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    fields = {f.name: f for f in dataclasses.fields(typing.cast(Any, cls)) if f.init}
     unknown = [k for k in data if k not in fields]
     if unknown:
         raise ConfigError(f'{prefix}{unknown[0]}', f'unknown key; allowed here: '

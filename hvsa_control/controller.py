@@ -88,8 +88,9 @@ class Controller:
         """
         def action() -> None:
             order = reorder(names, self.joint_names, 'trajectory joint')
-            ordered = [Waypoint(w.time, _pick(w.position, order), _pick(w.velocity, order),
-                                _pick(w.acceleration, order)) for w in waypoints]
+            ordered = [Waypoint(w.time, _pick(w.position, order),
+                                _pick_optional(w.velocity, order),
+                                _pick_optional(w.acceleration, order)) for w in waypoints]
             self.reference.set_trajectory(max(start, now), ordered, check_from=now)
         self._apply('trajectory', action)
 
@@ -116,9 +117,11 @@ class Controller:
         return self.law.compute(t, state, reference, diagnostics), reference
 
 
-def _pick(values: object, order: list[int]) -> FloatArray | None:
-    if values is None:
-        return None
+def _pick_optional(values: object, order: list[int]) -> FloatArray | None:
+    return None if values is None else _pick(values, order)
+
+
+def _pick(values: object, order: list[int]) -> FloatArray:
     arr = np.asarray(values, dtype=float).reshape(-1)
     if arr.size != len(order):
         raise InputError(f'needs {len(order)} values (one per joint), got {arr.size}')

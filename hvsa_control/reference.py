@@ -27,7 +27,7 @@ import numpy as np
 
 from hvsa_control.antagonistic import AntagonisticJointModel
 from hvsa_control.errors import InputError
-from hvsa_control.trajectories import Channel, MOVE_ORDER, Reference
+from hvsa_control.trajectories import Channel, MOVE_ORDER, Reference, Values
 
 FloatArray = np.ndarray
 _DEGREE = 9
@@ -280,7 +280,7 @@ class ReferenceGenerator:
         self._commit_or_restore(check_from if check_from is not None else start,
                                 lambda: self.link.restore(saved))
 
-    def set_pretension(self, start: float, ramp: float, value: Sequence[float]) -> None:
+    def set_pretension(self, start: float, ramp: float, value: Values) -> None:
         """Ramp the pretension w_n (N m) to ``value`` over ``ramp`` s from ``start`` (s)."""
         target = _checked_vector('pretension', value, self.model.n_pretension)
         if (target < 0.0).any():
@@ -292,7 +292,7 @@ class ReferenceGenerator:
         self._commit_or_restore(start, self._pop(self.pretension))
 
     def set_external_torque(self, start: float, time_constant: float,
-                            value: Sequence[float]) -> None:
+                            value: Values) -> None:
         """Step the external-torque estimate to ``value`` (N m) through a first-order lag."""
         target = _checked_vector('external torque', value, self.model.n_joints)
         if not (math.isfinite(time_constant) and time_constant >= 0.0):
@@ -348,7 +348,7 @@ class ReferenceGenerator:
                 'pretension first, or command a slower motion or a smaller torque.')
 
 
-def _checked_vector(name: str, value: Sequence[float], size: int) -> FloatArray:
+def _checked_vector(name: str, value: Values, size: int) -> FloatArray:
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.size != size:
         raise InputError(f'{name} needs {size} value(s), got {arr.size}')

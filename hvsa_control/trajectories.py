@@ -28,6 +28,8 @@ import numpy as np
 from hvsa_control.errors import ConfigError
 
 FloatArray = np.ndarray
+#: A vector given as a sequence or an array.
+Values = Sequence[float] | np.ndarray
 
 #: Number of derivatives a move provides (value plus four).
 MOVE_ORDER = 4
@@ -246,7 +248,7 @@ class Channel:
             value += segment.delta
         return value
 
-    def add_move_to(self, t0: float, duration: float, target: Sequence[float]) -> SmoothMove:
+    def add_move_to(self, t0: float, duration: float, target: Values) -> SmoothMove:
         """Append a move from the value the channel will have at t0 to ``target``."""
         target_arr = np.asarray(target, dtype=float).reshape(-1)
         if target_arr.size != self.size:
@@ -257,7 +259,7 @@ class Channel:
         self._static_key = None
         return move
 
-    def add_step_to(self, t0: float, tau: float, target: Sequence[float]) -> FilteredStep:
+    def add_step_to(self, t0: float, tau: float, target: Values) -> FilteredStep:
         """Append a filtered step from the settled value at t0 to ``target``."""
         target_arr = np.asarray(target, dtype=float).reshape(-1)
         if target_arr.size != self.size:

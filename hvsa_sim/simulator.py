@@ -7,14 +7,12 @@ fixed-step RK4. The offline runner and the ``hvsa_sim`` node both use this class
 
 from __future__ import annotations
 
-from typing import Sequence
-
 import numpy as np
 
 from hvsa_control.clock import seconds
 from hvsa_control.errors import InputError
 from hvsa_control.laws.base import MeasuredState
-from hvsa_control.trajectories import Channel
+from hvsa_control.trajectories import Channel, Values
 from hvsa_sim.integrator import rk4_step
 from hvsa_sim.plants import AntagonisticJointPlant, PlantOutputs
 
@@ -73,7 +71,7 @@ class Simulator:
         return value
 
     def set_external_torque(self, start: float, time_constant: float,
-                            value: Sequence[float]) -> None:
+                            value: Values) -> None:
         """Step the external link torque to ``value`` (N m) at ``start`` (s) through a
         first-order lag of ``time_constant`` (s); a start in the past means now."""
         arr = np.asarray(value, dtype=float).reshape(-1)

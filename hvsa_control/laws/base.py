@@ -106,7 +106,7 @@ def register_law(name: str, gains_type: type, summary: str) -> Callable[[type], 
         if name in _REGISTRY:
             raise ValueError(f'law {name!r} is registered twice')
         _REGISTRY[name] = LawEntry(name, gains_type, cls, summary)
-        cls.name = name
+        setattr(cls, 'name', name)  # noqa: B010  (the class attribute the Law protocol reads)
         return cls
 
     return decorate
