@@ -29,6 +29,7 @@ from typing import Final, Sequence, TYPE_CHECKING, Union
 
 import numpy as np
 
+from hvsa_control import topics
 from hvsa_control.clock import NS_PER_S, seconds
 from hvsa_control.controller import Controller
 from hvsa_control.errors import HvsaError, InputError
@@ -38,8 +39,8 @@ if TYPE_CHECKING:
     from hvsa_sim.scenario import Scenario, TimelineEvent
 
 #: Node names of the two hvsa executables (relative to the namespace).
-CONTROLLER_NODE: Final = 'hvsa_controller'
-SIM_NODE: Final = 'hvsa_sim'
+CONTROLLER_NODE: Final = topics.CONTROLLER_NODE
+SIM_NODE: Final = topics.SIM_NODE
 
 #: Parameters hvsa_cmd sets before a setpoint that the nodes read on arrival.
 PRETENSION_RAMP: Final = 'pretension_ramp_time'

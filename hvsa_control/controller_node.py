@@ -84,7 +84,7 @@ class ControllerNode(Node):
     """The controller node. Raises HvsaError (exit 2) on a refused configuration."""
 
     def __init__(self) -> None:
-        super().__init__('hvsa_controller')
+        super().__init__(topics.CONTROLLER_NODE)
         name = self._declare('scenario', 'antagonistic_ii',
                              'shipped scenario name or path of a scenario file', read_only=True)
         base = _load(name)

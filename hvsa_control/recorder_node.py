@@ -94,7 +94,7 @@ from hvsa_control import topics
 from hvsa_control.errors import ConfigError
 
 #: Default node name.
-NODE_NAME: Final = 'hvsa_recorder'
+NODE_NAME: Final = topics.RECORDER_NODE
 
 #: rosbag2 metadata version written; 9 is what Jazzy's rosbag2 writes and the newest rosbags
 #: 0.11 supports.

@@ -9,6 +9,11 @@ from __future__ import annotations
 
 from typing import Final
 
+#: Node names (hvsa_cmd sets parameters of, and waits for, the nodes by these names).
+SIM_NODE: Final = 'hvsa_sim'
+CONTROLLER_NODE: Final = 'hvsa_controller'
+RECORDER_NODE: Final = 'hvsa_recorder'
+
 #: Namespace the offline runner writes under and the demo graph runs in.
 DEFAULT_NAMESPACE: Final = 'hvsa'
 

@@ -68,7 +68,7 @@ class SimNode(Node):
     """The simulator node. Raises HvsaError (exit 2) on a refused configuration."""
 
     def __init__(self) -> None:
-        super().__init__('hvsa_sim')
+        super().__init__(topics.SIM_NODE)
         self.exit_code: int | None = None
         self.scenario = self._load()
         sc = self.scenario
