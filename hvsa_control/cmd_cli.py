@@ -583,19 +583,12 @@ def run_setpoint(node: CommandNode, command: Setpoint) -> int:
     node.listen_for_refusals()
     refusals = len(node.refusals)
     node.send(command)
-    reason = node.refusal_after(refusals, setpoint_kind(command))
+    reason = node.refusal_after(refusals, command_kind(command))
     if reason is not None:
-        print(f'{PROG}: error: the controller refused the {setpoint_kind(command)}: {reason}',
+        print(f'{PROG}: error: the controller refused the {command_kind(command)}: {reason}',
               file=sys.stderr)
         return 1
     return 0
-
-
-def setpoint_kind(command: Setpoint) -> str:
-    """The word the controller uses for this kind of setpoint in a refusal."""
-    if isinstance(command, TorqueCommand):
-        return 'external_torque'
-    return 'pretension' if isinstance(command, PretensionCommand) else 'trajectory'
 
 
 class Player:

@@ -81,6 +81,12 @@ class MotorPD:
 
     def setpoint(self, reference: Reference) -> tuple[FloatArray, FloatArray, FloatArray]:
         """theta_des and its first two time derivatives, rad, rad/s, rad/s^2."""
+        theta_des, theta_des_d, theta_des_dd, _ = self._setpoint(reference)
+        return theta_des, theta_des_d, theta_des_dd
+
+    def _setpoint(self, reference: Reference
+                  ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """theta_des, theta_des', theta_des'' and the pretension forces f_pre (N m)."""
         r = reference.q
         wn = reference.pretension
         null = self.model.nullspace
@@ -89,13 +95,12 @@ class MotorPD:
         ell, h1, h2 = self.model.spring.deflection_derivatives(f_pre)
         pt = self._pt
         return (pt @ r[0] + ell, pt @ r[1] + h1 * f_pre_d,
-                pt @ r[2] + h2 * f_pre_d * f_pre_d - h1 * (null @ wn[2]))
+                pt @ r[2] + h2 * f_pre_d * f_pre_d - h1 * (null @ wn[2]), f_pre)
 
     def compute(self, t: float, state: MeasuredState, reference: Reference,
                 diagnostics: bool = True) -> Command:
-        theta_des, theta_des_d, theta_des_dd = self.setpoint(reference)
+        theta_des, theta_des_d, theta_des_dd, f_pre = self._setpoint(reference)
         model = self.model
-        f_pre = -(model.nullspace @ reference.pretension[0])
         u = (-self.kp @ (state.theta - theta_des) - self.kd @ (state.theta_d - theta_des_d)
              + self._mm @ theta_des_dd + model.motor_friction * state.theta_d + f_pre)
         u = ensure_finite(u, self.name)
