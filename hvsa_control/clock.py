@@ -11,6 +11,10 @@ from __future__ import annotations
 from hvsa_control.errors import ConfigError
 
 NS_PER_S = 1_000_000_000
+#: Latest time a builtin_interfaces/Time or Duration holds (int32 sec, nanosec < 1 s), ns.
+STAMP_MAX_NS = (2**31 - 1) * NS_PER_S + NS_PER_S - 1
+#: The same in seconds (about 68 years).
+STAMP_MAX_S = STAMP_MAX_NS / NS_PER_S
 
 
 def seconds(ns: int) -> float:

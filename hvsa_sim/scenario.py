@@ -24,22 +24,35 @@ from pathlib import Path
 from typing import Any, Mapping, TYPE_CHECKING
 
 import numpy as np
-import yaml
 
 from hvsa_control.antagonistic import AntagonisticJointModel
-from hvsa_control.clock import nanoseconds, seconds
-from hvsa_control.config import load_dataclass
+from hvsa_control.clock import nanoseconds, seconds, STAMP_MAX_S
+from hvsa_control.config import load_dataclass, Matrix
 from hvsa_control.controller import Controller
 from hvsa_control.errors import ConfigError, HvsaError, InputError
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import gains_from_mapping, Law
 from hvsa_control.reference import Waypoint
+from hvsa_control.yamlio import load_yaml_file
 
 if TYPE_CHECKING:
     from hvsa_sim.simulator import Simulator
 
 #: Folder of the scenarios shipped with hvsa (source tree or installed share/hvsa/config).
 SCENARIO_SUFFIX = '.yaml'
+#: Longest scenario, joint, motor and tendon name, characters.
+MAX_NAME = 255
+
+
+def _time(key: str, value: float, positive: bool = True) -> None:
+    """Refuse a time (s) that is not > 0 (or >= 0) or that no message stamp can hold."""
+    if positive and not value > 0.0:
+        raise ConfigError(key, f'must be > 0 s, got {value}')
+    if not value >= 0.0:
+        raise ConfigError(key, f'must be >= 0 s, got {value}')
+    if value > STAMP_MAX_S:
+        raise ConfigError(key, f'must be at most {STAMP_MAX_S:.0f} s (the latest time a ROS '
+                          f'stamp holds), got {value:g} s')
 
 
 def _multiple(name: str, value: float, base: float, base_name: str) -> int:
@@ -66,9 +79,9 @@ class PlantConfig:
     """An antagonistic tendon joint (paper 000, Table II values are the defaults)."""
 
     type: str = 'antagonistic_joint'
-    link_inertia: tuple[tuple[float, ...], ...] = ((1.0,),)        # kg m^2, n x n
+    link_inertia: Matrix = ((1.0,),)                                # kg m^2, n x n
     motor_inertia: tuple[float, ...] = (0.5, 0.5)                   # kg m^2, per motor
-    coupling: tuple[tuple[float, ...], ...] = ((1.0, -1.0),)       # m, P (n x m)
+    coupling: Matrix = ((1.0, -1.0),)                               # m, P (n x m)
     tendon_stiffness: tuple[float, ...] = (500.0, 500.0)            # N m / rad, k_t
     tendon_gamma: tuple[float, ...] = (1.0, 1.0)                    # 1 / rad
     motor_friction: tuple[float, ...] = (0.001, 0.001)              # N m s / rad, f_f0
@@ -89,6 +102,9 @@ class PlantConfig:
             if len(names) != size or len(set(names)) != size or not all(names):
                 raise ConfigError(key, f'needs {size} distinct non-empty names, got '
                                   f'{list(names)}')
+            if any(len(name) > MAX_NAME or not name.isprintable() for name in names):
+                raise ConfigError(key, f'names must be printable and at most {MAX_NAME} '
+                                  f'characters, got {list(names)!r:.80}')
         for key, size in (('q', n), ('qd', n), ('theta', m), ('theta_d', m)):
             value = getattr(self.initial, key)
             if value and len(value) != size:
@@ -165,8 +181,7 @@ class TimelineEvent:
         if len(kinds) != 1:
             raise ConfigError('at', f'an event needs exactly one of pretension, trajectory, '
                               f'external_torque; got {kinds or "none"}')
-        if self.at < 0.0:
-            raise ConfigError('at', f'must be >= 0 s, got {self.at}')
+        _time('at', self.at, positive=False)
 
 
 @dataclass(frozen=True)
@@ -201,11 +216,13 @@ class Scenario:
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
 
     def __post_init__(self) -> None:
-        for key in ('duration', 'dt', 'control_period'):
-            if not getattr(self, key) > 0.0:
-                raise ConfigError(key, f'must be > 0 s, got {getattr(self, key)}')
-        if not self.name or '/' in self.name:
-            raise ConfigError('name', f'must be a non-empty name without "/", got {self.name!r}')
+        for key in ('duration', 'dt', 'control_period', 'record_period'):
+            if getattr(self, key) is not None:
+                _time(key, getattr(self, key))
+        if (not self.name or '/' in self.name or len(self.name) > MAX_NAME
+                or not self.name.isprintable()):
+            raise ConfigError('name', f'must be a non-empty printable name without "/" of at '
+                              f'most {MAX_NAME} characters, got {self.name!r:.80}')
         nanoseconds('dt', self.dt)
         nanoseconds('control_period', self.control_period)
         _multiple('control_period', self.control_period, self.dt, 'dt')
@@ -219,31 +236,36 @@ class Scenario:
             key = f'timeline[{i}]'
             if event.pretension is not None:
                 self._check_event(f'{key}.pretension', event.pretension.value, p,
-                                  event.pretension.ramp, 'ramp')
+                                  event.pretension.ramp, 'ramp', event.at)
                 if min(event.pretension.value) < 0.0:
                     raise ConfigError(f'{key}.pretension.value', f'must be >= 0 N m (a '
                                       f'negative pretension makes the tendons push), got '
                                       f'{list(event.pretension.value)}')
             if event.trajectory is not None:
                 self._check_event(f'{key}.trajectory', event.trajectory.goal, n,
-                                  event.trajectory.duration, 'duration')
+                                  event.trajectory.duration, 'duration', event.at)
             if event.external_torque is not None:
-                tc = event.external_torque.time_constant
-                if tc < 0.0:
-                    raise ConfigError(f'{key}.external_torque.time_constant',
-                                      f'must be >= 0 s, got {tc}')
+                _time(f'{key}.external_torque.time_constant',
+                      event.external_torque.time_constant, positive=False)
                 self._check_event(f'{key}.external_torque', event.external_torque.value, n,
-                                  None, '')
+                                  None, '', event.at)
         # Applying the timeline refuses one that would make a tendon push (see Controller).
         self.build_controller()
 
     @staticmethod
     def _check_event(key: str, value: tuple[float, ...], size: int, length: float | None,
-                     length_key: str) -> None:
+                     length_key: str, at: float) -> None:
         if len(value) != size:
             raise ConfigError(key, f'needs {size} value(s), got {len(value)}')
-        if length is not None and not length > 0.0:
-            raise ConfigError(f'{key}.{length_key}', f'must be > 0 s, got {length}')
+        if length is not None:
+            _time(f'{key}.{length_key}', length)
+            start = event_time(at)
+            # Messages carry whole nanoseconds, and the move must end after it starts in
+            # floating point too (a 1 ns move at t = 1e9 s would not).
+            if length < 1e-9 or not (start + length) - start > 0.0:
+                raise ConfigError(f'{key}.{length_key}', f'must be at least 1 ns and long '
+                                  f'enough to end after it starts at t = {at:g} s, got '
+                                  f'{length:g} s')
 
     @property
     def steps_per_control(self) -> int:
@@ -265,7 +287,12 @@ class Scenario:
     def build_law(self) -> Law:
         entry = law_entry(self.controller.law)
         gains = gains_from_mapping(entry.gains_type, self.controller.gains, 'controller.gains')
-        return entry.factory(self.controller_model(), gains)
+        try:
+            return entry.factory(self.controller_model(), gains)
+        except ConfigError as exc:
+            if exc.key.startswith('gains.'):  # the law names its gains; say where they are
+                raise ConfigError(f'controller.{exc.key}', exc.problem) from None
+            raise
 
     @property
     def dt_ns(self) -> int:
@@ -372,11 +399,23 @@ class ScenarioNotFound(HvsaError, FileNotFoundError):
 
 
 def resolve_scenario_path(name_or_path: str) -> Path:
+    """The file of a shipped scenario name or of a path.
+
+    Raises:
+        ScenarioNotFound: neither a shipped name nor an existing regular file.
+    """
+    if not name_or_path or '\0' in name_or_path:
+        raise ScenarioNotFound(f'scenario {name_or_path!r}: give a shipped scenario name or a '
+                               '.yaml path')
     path = Path(name_or_path)
-    if path.suffix in ('.yaml', '.yml') or path.exists():
-        if not path.is_file():
-            raise ScenarioNotFound(f'scenario file {name_or_path!r} does not exist')
-        return path
+    try:
+        if path.suffix in ('.yaml', '.yml') or path.exists():
+            if not path.is_file():
+                raise ScenarioNotFound(f'scenario file {name_or_path!r} does not exist or is '
+                                       'not a regular file')
+            return path
+    except OSError as exc:  # e.g. a name longer than the file system allows
+        raise ScenarioNotFound(f'scenario file {name_or_path!r:.80}: {exc.strerror}') from None
     shipped = shipped_scenarios()
     if name_or_path in shipped:
         return shipped[name_or_path]
@@ -384,8 +423,39 @@ def resolve_scenario_path(name_or_path: str) -> Path:
                            f'{", ".join(sorted(shipped)) or "none found"}; or give a .yaml path')
 
 
+def apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Replace values of a scenario mapping by dotted keys, e.g. ``{'plant.coupling': ...}``.
+
+    Missing mappings on the way are created (the schema then says whether the key exists).
+
+    Raises:
+        ConfigError: naming the dotted key: an empty part, or a part that is not a mapping.
+    """
+    for dotted, value in overrides.items():
+        keys = str(dotted).split('.')
+        if not all(keys):
+            raise ConfigError(str(dotted), 'needs non-empty names between the dots, e.g. '
+                              'controller.gains.kp')
+        target = data
+        for depth, key in enumerate(keys[:-1]):
+            child = target.get(key)
+            if child is None:
+                child = target[key] = {}
+            if not isinstance(child, dict):
+                where = '.'.join(keys[:depth + 1])
+                raise ConfigError(str(dotted), f'cannot override inside {where}, which is '
+                                  f'{type(child).__name__} and not a mapping; set {where} '
+                                  'as a whole instead')
+            target = child
+        target[keys[-1]] = value
+    return data
+
+
 def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None) -> Scenario:
     """Load and validate a scenario by shipped name or file path.
+
+    The file is read with :func:`hvsa_control.yamlio.load_yaml_file` (YAML 1.2 floats, no
+    recursive aliases, UTF-8 text only).
 
     Args:
         name_or_path: e.g. ``antagonistic_ii`` or ``./my_run.yaml``.
@@ -395,18 +465,7 @@ def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None)
         ScenarioNotFound, ConfigError.
     """
     path = resolve_scenario_path(name_or_path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), f'is not valid YAML: {exc}') from None
+    data = load_yaml_file(path)
     if not isinstance(data, dict):
         raise ConfigError(str(path), 'must contain a mapping at the top level')
-    for dotted, value in (overrides or {}).items():
-        target = data
-        keys = dotted.split('.')
-        for key in keys[:-1]:
-            target = target.setdefault(key, {})
-            if not isinstance(target, dict):
-                raise ConfigError(dotted, 'cannot override inside a non-mapping value')
-        target[keys[-1]] = value
-    return scenario_from_mapping(data)
+    return scenario_from_mapping(apply_overrides(data, overrides or {}))

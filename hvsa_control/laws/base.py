@@ -11,6 +11,7 @@ from typing import Any, Callable, ClassVar, Mapping, Protocol
 
 import numpy as np
 
+from hvsa_control.config import load_dataclass
 from hvsa_control.errors import ConfigError, LawDomainError
 from hvsa_control.trajectories import Reference
 
@@ -75,15 +76,23 @@ def ensure_finite(u: FloatArray, law: str) -> FloatArray:
 
 
 def gains_from_mapping(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
-    """Build a frozen gains dataclass from a mapping, refusing unknown keys by name."""
+    """Build a frozen gains dataclass from a mapping, checked against its field annotations.
+
+    Unknown gains are refused by name, and so is a value of the wrong type: a string where a
+    number or a boolean belongs (``use_external_torque: "false"``), a boolean for a number, a
+    ragged matrix. A :data:`~hvsa_control.config.Gain` may be a number, a list of numbers (the
+    diagonal) or a matrix; its size is checked by the law (:func:`as_matrix`).
+
+    Raises:
+        ConfigError: naming ``prefix.<gain>``.
+    """
+    if not isinstance(data, Mapping):
+        raise ConfigError(prefix, f'expected a mapping of gains, got {type(data).__name__}')
     known = {f.name for f in fields(cls)}
-    unknown = sorted(set(data) - known)
+    unknown = sorted(str(k) for k in data if k not in known)
     if unknown:
         raise ConfigError(f'{prefix}.{unknown[0]}', f'unknown gain; allowed: {sorted(known)}')
-    try:
-        return cls(**data)
-    except TypeError as exc:
-        raise ConfigError(prefix, str(exc)) from exc
+    return load_dataclass(cls, data, prefix)
 
 
 @dataclass(frozen=True)
@@ -126,8 +135,17 @@ def law_entry(name: str) -> LawEntry:
 
 
 def as_matrix(name: str, value: Any, size: int, positive_definite: bool = True) -> FloatArray:
-    """A gain given as a scalar, a diagonal or a full matrix, as a size x size array."""
-    array = np.asarray(value, dtype=float)
+    """A gain given as a scalar, a diagonal or a full matrix, as a size x size array.
+
+    Raises:
+        ConfigError: naming ``name``: not numbers, ragged, the wrong size, not finite, or (with
+            ``positive_definite``) not symmetric positive definite.
+    """
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(name, f'must be a scalar, {size} diagonal entries or a {size} x '
+                          f'{size} matrix of numbers, got {value!r}') from None
     if array.ndim == 0:
         array = np.eye(size) * float(array)
     elif array.ndim == 1:

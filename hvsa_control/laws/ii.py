@@ -13,11 +13,11 @@ from ``z'' = -Kz1 z - Kz2 z'`` (the paper labels them N m/rad and N m s/rad).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.config import Gain
 from hvsa_control.laws.base import (as_matrix, Command, ensure_finite, MeasuredState,
                                     register_law)
 from hvsa_control.laws.manifold import OffManifold
@@ -38,10 +38,10 @@ class IIGains:
         use_external_torque: feed the external-torque estimate into the law (paper: yes).
     """
 
-    kp: Any = 500.0
-    kd: Any = 50.0
-    kz1: Any = ((100.0, 25.0), (25.0, 100.0))
-    kz2: Any = ((50.0, 5.0), (5.0, 50.0))
+    kp: Gain = 500.0
+    kd: Gain = 50.0
+    kz1: Gain = ((100.0, 25.0), (25.0, 100.0))
+    kz2: Gain = ((50.0, 5.0), (5.0, 50.0))
     use_external_torque: bool = True
 
 

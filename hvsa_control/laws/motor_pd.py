@@ -20,11 +20,11 @@ does for its Fig. 11; they do not enter the command.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.config import Gain
 from hvsa_control.errors import LawDomainError
 from hvsa_control.laws.base import (as_matrix, Command, ensure_finite, MeasuredState,
                                     register_law)
@@ -44,8 +44,8 @@ class MotorPDGains:
         feedforward: add M_m theta_des'' (paper: yes).
     """
 
-    kp: Any = 250.0
-    kd: Any = 25.0
+    kp: Gain = 250.0
+    kd: Gain = 25.0
     feedforward: bool = True
 
 
