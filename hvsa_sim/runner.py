@@ -11,8 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import json
+import math
+import os
 from pathlib import Path
+import resource
 import shutil
+import tempfile
 import time
 from typing import Callable
 
@@ -20,7 +24,7 @@ import numpy as np
 
 from hvsa_control import topics
 from hvsa_control.bagio import BagError, RunBagWriter
-from hvsa_control.errors import LawDomainError
+from hvsa_control.errors import ConfigError, LawDomainError
 from hvsa_sim.scenario import Scenario
 
 FloatArray = np.ndarray
@@ -73,6 +77,204 @@ class RunLog:
         return self.simulated_time / self.wall_time if self.wall_time > 0 else float('inf')
 
 
+# -- resources ---------------------------------------------------------------------------
+
+#: Share of the available memory a run may plan to use (the rest is for everything else).
+MEMORY_FRACTION = 0.8
+#: bytes per recorded sample beyond the log arrays while simulating: the tendon outputs of
+#: each sample as small arrays before they are stacked (measured: about 520).
+SIM_BYTES_PER_SAMPLE = 640
+#: bytes per message while a bag is read back for the metrics (bagio.read_bag keeps three
+#: small arrays per JointState until the end; measured: about 550).
+READ_BYTES_PER_MESSAGE = 640
+#: bytes per message in the bag beyond its CDR payload: the storage's record, index and page
+#: slack (measured: mcap about 45, sqlite3 about 30).
+BAG_BYTES_PER_MESSAGE = 96
+#: bytes of every bag whatever its length: metadata.yaml, schemas, summary or database pages.
+BAG_FIXED_BYTES = 1 << 20
+#: Messages write_bag writes per sample: seven JointStates and the pretension.
+MESSAGES_PER_SAMPLE = 8
+
+
+@dataclass(frozen=True)
+class RunEstimate:
+    """What an offline run needs, known before it starts.
+
+    Attributes:
+        steps: control periods simulated.
+        samples: samples recorded (``duration / record_period``).
+        log_bytes: memory of the log arrays, bytes.
+        memory_bytes: memory at the peak of ``hvsa_scenario run``: the log, the per-sample
+            outputs while simulating and the bag read back for the metrics, bytes.
+        bag_bytes: disk space of the bag (an upper estimate), bytes.
+    """
+
+    steps: int
+    samples: int
+    log_bytes: int
+    memory_bytes: int
+    bag_bytes: int
+
+
+def _cdr_joint_state(names: tuple[str, ...], *sizes: int) -> int:
+    """Upper bound of the CDR size of a sensor_msgs/JointState, bytes."""
+    header = 4 + 8 + 8  # encapsulation, stamp, empty frame_id padded
+    text = 4 + sum(8 + len(name.encode('utf-8')) for name in names)
+    return header + text + sum(16 + 8 * size for size in sizes)
+
+
+def estimate_run(scenario: Scenario) -> RunEstimate:
+    """Memory and disk an offline run of ``scenario`` needs, from its sizes alone."""
+    plant = scenario.plant
+    n, m = len(plant.joint_names), len(plant.motor_names)
+    p = m - n
+    names = scenario.build_law().diagnostic_names
+    d = len(names)
+    steps, every = scenario.control_steps, scenario.record_every
+    samples = (steps + every - 1) // every
+    # t, state, command, applied, diagnostics, reference, pretension, external torque,
+    # elongation, force, link torque.
+    floats = 1 + (2 * n + 2 * m) + m + m + d + 3 * n + p + n + m + m + n
+    log_bytes = 8 * floats * samples
+    joints, motors, tendons = plant.joint_names, plant.motor_names, plant.tendon_names
+    # The messages of write_bag: names and the sizes of position, velocity and effort.
+    cdr = (_cdr_joint_state(joints, n, n, n) + _cdr_joint_state(motors, m, m, m)
+           + _cdr_joint_state(tendons, m, 0, m) + _cdr_joint_state(motors, 0, 0, m)
+           + _cdr_joint_state(joints, n, n, n) + (24 + 8 * p)
+           + _cdr_joint_state(joints, 0, 0, n) + _cdr_joint_state(names, d, 0, 0))
+    messages = MESSAGES_PER_SAMPLE
+    bag_bytes = BAG_FIXED_BYTES + samples * (cdr + messages * BAG_BYTES_PER_MESSAGE)
+    # The log, the outputs while simulating, then the bag read back (its stacked arrays too).
+    memory = log_bytes + samples * (SIM_BYTES_PER_SAMPLE + messages * READ_BYTES_PER_MESSAGE
+                                    + 8 * floats)
+    return RunEstimate(steps, samples, log_bytes, memory, bag_bytes)
+
+
+def _read_int(path: str) -> int | None:
+    try:
+        with open(path, encoding='ascii') as stream:
+            text = stream.read().strip()
+    except OSError:
+        return None
+    return int(text) if text.isdigit() else None
+
+
+def available_memory() -> int | None:
+    """Bytes this process may still allocate, or None if the system does not say.
+
+    The smallest of: ``MemAvailable`` of /proc/meminfo, the headroom of every cgroup (v2) the
+    process is in (``memory.max - memory.current``) and the address-space limit
+    (``RLIMIT_AS``) less what the process already maps.
+    """
+    limits: list[int] = []
+    try:
+        with open('/proc/meminfo', encoding='ascii') as stream:
+            for line in stream:
+                if line.startswith('MemAvailable:'):
+                    limits.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        with open('/proc/self/cgroup', encoding='ascii') as stream:
+            groups = [line.strip().split(':', 2)[2] for line in stream if line.startswith('0::')]
+    except (OSError, IndexError):
+        groups = []
+    for group in groups:
+        folder = Path('/sys/fs/cgroup') / group.lstrip('/')
+        for level in (folder, *folder.parents):
+            if not str(level).startswith('/sys/fs/cgroup'):
+                break
+            top, used = _read_int(f'{level}/memory.max'), _read_int(f'{level}/memory.current')
+            if top is not None and used is not None:
+                limits.append(max(0, top - used))
+    soft, _hard = resource.getrlimit(resource.RLIMIT_AS)
+    if soft != resource.RLIM_INFINITY:
+        try:
+            with open('/proc/self/statm', encoding='ascii') as stream:
+                pages = int(stream.read().split()[0])
+        except (OSError, ValueError, IndexError):
+            pages = 0
+        limits.append(max(0, soft - pages * os.sysconf('SC_PAGE_SIZE')))
+    return min(limits) if limits else None
+
+
+def format_bytes(nbytes: float) -> str:
+    """``nbytes`` in SI units for messages, e.g. ``3.2 GB``."""
+    for unit in ('B', 'kB', 'MB', 'GB', 'TB', 'PB'):
+        if nbytes < 1000 or unit == 'PB':
+            return f'{nbytes:.3g} {unit}'
+        nbytes /= 1000
+    return f'{nbytes:.3g} PB'
+
+
+def check_memory(scenario: Scenario, needed: int, available: int | None = None) -> None:
+    """Refuse a run whose log would not fit in memory, before anything is allocated.
+
+    Args:
+        scenario: the run (for the message).
+        needed: bytes the run needs (a :class:`RunEstimate` field).
+        available: bytes available; default :func:`available_memory`.
+
+    Raises:
+        ConfigError: naming ``duration`` (or ``record_period``), with the numbers.
+    """
+    if available is None:
+        available = available_memory()
+    if available is None or needed <= MEMORY_FRACTION * available:
+        return
+    rate = scenario.record_period or scenario.control_period
+    samples = math.ceil(scenario.control_steps / scenario.record_every)
+    key, unset = 'duration', ''
+    if scenario.record_period is None:
+        key, unset = 'record_period', ' (record_period is not set: every control period)'
+    raise ConfigError(key, f'a {scenario.duration:g} s run recorded every {rate:g} s{unset} is '
+                      f'{samples} samples, which need about {format_bytes(needed)} of memory; '
+                      f'{format_bytes(available)} are available and a run may plan '
+                      f'{MEMORY_FRACTION:.0%} of it. Shorten duration or raise record_period')
+
+
+def check_bag_target(path: Path | str, needed: int, argument: str = '--bag') -> None:
+    """Refuse a bag directory that cannot be written, before anything runs.
+
+    The directory must not exist, its parent must be a folder this process can create entries
+    in (tried with a temporary folder that is removed at once) and its file system must have
+    ``needed`` bytes free.
+
+    Raises:
+        ConfigError: naming ``argument``.
+    """
+    path = Path(path)
+    try:
+        if path.exists() or path.is_symlink():
+            raise ConfigError(argument, f'{path} exists already; give a new directory')
+        parent = path.parent
+        if not parent.is_dir():
+            raise ConfigError(argument, f'parent folder {parent} does not exist')
+    except OSError as exc:
+        raise ConfigError(argument, f'{str(path)!r:.80}: {exc.strerror}') from None
+    try:
+        name_max = os.pathconf(parent, 'PC_NAME_MAX')
+    except (OSError, ValueError):
+        name_max = 255
+    staging = f'.{path.name}.partial.mcap'  # the longest name write_bag creates
+    if len(staging.encode('utf-8')) > name_max or not path.name:
+        raise ConfigError(argument, f'the name {path.name!r:.80} is too long (at most '
+                          f'{name_max - len(staging) + len(path.name)} bytes)')
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix='.hvsa-write-test-', dir=parent))
+    except OSError as exc:
+        raise ConfigError(argument, f'cannot create {path}: {exc.strerror} in {parent}'
+                          ) from None
+    free = shutil.disk_usage(parent).free
+    if needed > free:
+        raise ConfigError(argument, f'the bag needs about {format_bytes(needed)} and the file '
+                          f'system of {parent} has {format_bytes(free)} free; free some space, '
+                          'shorten duration or raise record_period')
+
+
+# -- the run -----------------------------------------------------------------------------
+
+
 def simulate(scenario: Scenario, progress: Progress | None = None) -> RunLog:
     """Run the closed loop of a validated scenario.
 
@@ -83,7 +285,12 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunLog:
     Returns:
         The log; if the law met a state it cannot handle, ``fault`` says so and the log ends
         at the last good sample.
+
+    Raises:
+        ConfigError: the log would not fit in the available memory (nothing is allocated).
     """
+    estimate = estimate_run(scenario)
+    check_memory(scenario, estimate.log_bytes + estimate.samples * SIM_BYTES_PER_SAMPLE)
     sim = scenario.build_simulator()
     controller = scenario.build_controller()
     plant = sim.plant
@@ -191,7 +398,9 @@ def write_bag(log: RunLog, path: Path | str, storage: str = 'mcap',
                 bag.joint_state(topics.DIAGNOSTICS, t, log.diagnostic_names,
                                 log.diagnostics[i])
         staging.rename(path)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(staging, ignore_errors=True)
+        if isinstance(exc, OSError):
+            raise BagError(f'cannot write bag {path}: {exc}') from exc
         raise
     return path

@@ -8,25 +8,45 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+import re
 import sys
 from typing import Sequence
 
-import yaml
-
 from hvsa_control.analysis import compute_metrics, text_table
 from hvsa_control.bagio import read_bag, STORAGES
-from hvsa_control.errors import HvsaError
+from hvsa_control.errors import ConfigError, HvsaError
+from hvsa_control.yamlio import load_yaml, load_yaml_file, MAX_FILE_BYTES
+from hvsa_sim.runner import check_bag_target, check_memory, estimate_run, format_bytes
 from hvsa_sim.runner import simulate, write_bag
-from hvsa_sim.scenario import load_scenario, shipped_scenarios
+from hvsa_sim.scenario import load_scenario, Scenario, shipped_scenarios
+
+PROG = 'hvsa_scenario'
+#: A dotted --set key: names of letters, digits and underscores.
+_KEY = re.compile(r'[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*')
 
 
-def _parse_overrides(items: Sequence[str]) -> dict[str, object]:
+def parse_overrides(items: Sequence[str]) -> dict[str, object]:
+    """``KEY=VALUE`` items as dotted keys and values (VALUE is YAML, see hvsa_control.yamlio).
+
+    Raises:
+        ConfigError: naming ``--set`` or ``--set KEY``: no ``=``, a malformed or repeated key,
+            a value that is not valid YAML.
+    """
     overrides: dict[str, object] = {}
     for item in items:
         key, sep, value = item.partition('=')
+        key = key.strip()
         if not sep or not key:
-            raise HvsaError(f'--set expects KEY=VALUE (e.g. duration=1.0), got {item!r}')
-        overrides[key] = yaml.safe_load(value)
+            raise ConfigError('--set', f'expects KEY=VALUE (e.g. duration=1.0), got {item!r:.80}')
+        if not _KEY.fullmatch(key):
+            raise ConfigError(f'--set {key!r:.80}', 'a key is names separated by dots, e.g. '
+                              'controller.gains.kp')
+        if key in overrides:
+            raise ConfigError(f'--set {key}', 'is given twice; give each key once')
+        if len(value) > MAX_FILE_BYTES:
+            raise ConfigError(f'--set {key}', f'the value is longer than {MAX_FILE_BYTES} '
+                              'characters')
+        overrides[key] = load_yaml(value, f'--set {key}')
     return overrides
 
 
@@ -36,27 +56,39 @@ def _progress(fraction: float) -> None:
         print(file=sys.stderr)
 
 
+def _load(args: argparse.Namespace) -> Scenario:
+    return load_scenario(args.scenario, parse_overrides(args.set))
+
+
 def cmd_list(_: argparse.Namespace) -> int:
     for name, path in shipped_scenarios().items():
-        description = (yaml.safe_load(path.read_text()) or {}).get('description', '')
+        try:
+            data = load_yaml_file(path)
+            description = str(data.get('description', '')) if isinstance(data, dict) else ''
+        except ConfigError as exc:
+            description = f'(cannot be read: {exc.problem})'
         print(f'{name:36s} {description}')
     return 0
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario, _parse_overrides(args.set))
+    scenario = _load(args)
+    estimate = estimate_run(scenario)
+    check_memory(scenario, estimate.memory_bytes)
     print(f'{scenario.name}: valid ({scenario.controller.law}, {scenario.duration} s, '
-          f'dt {scenario.dt} s, control period {scenario.control_period} s)')
+          f'dt {scenario.dt} s, control period {scenario.control_period} s; {estimate.steps} '
+          f'control periods, {estimate.samples} samples: about '
+          f'{format_bytes(estimate.memory_bytes)} of memory and a '
+          f'{format_bytes(estimate.bag_bytes)} bag)')
     return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     bag_path = Path(args.bag)
-    if bag_path.exists():
-        raise HvsaError(f'--bag {bag_path} exists already; give a new directory')
-    if not bag_path.parent.is_dir():
-        raise HvsaError(f'--bag: parent folder {bag_path.parent} does not exist')
-    scenario = load_scenario(args.scenario, _parse_overrides(args.set))
+    scenario = _load(args)
+    estimate = estimate_run(scenario)
+    check_memory(scenario, estimate.memory_bytes)
+    check_bag_target(bag_path, estimate.bag_bytes, '--bag')
     print(f'running {scenario.name} ({scenario.controller.law}, {scenario.duration} s)',
           file=sys.stderr)
     log = simulate(scenario, None if args.quiet else _progress)
@@ -70,7 +102,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='hvsa_scenario', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n')[0])
     sub = parser.add_subparsers(dest='command', required=True)
     sub.add_parser('list', help='name the shipped scenarios').set_defaults(func=cmd_list)
     for name, func, text in (('check', cmd_check, 'validate a scenario without running it'),
@@ -88,12 +120,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Entry point of ``hvsa_scenario``; returns the exit code (see the module docstring)."""
     try:
-        return args.func(args)
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse: usage error (2) or --help (0)
+        return int(exc.code or 0)
+    try:
+        return int(args.func(args))
     except HvsaError as exc:
-        print(f'hvsa_scenario: error: {exc}', file=sys.stderr)
+        print(f'{PROG}: error: {exc}', file=sys.stderr)
         return 2
+    except MemoryError:
+        print(f'{PROG}: error: out of memory; shorten duration or raise record_period',
+              file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f'\n{PROG}: interrupted; no bag was written', file=sys.stderr)
+        return 130
 
 
 if __name__ == '__main__':
