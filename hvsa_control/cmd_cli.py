@@ -47,16 +47,18 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 from rclpy.validate_namespace import validate_namespace
+from rclpy.validate_node_name import validate_node_name
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from hvsa_control import topics
 from hvsa_control.clock import seconds, split
-from hvsa_control.cmd_plan import BadArgument, command_kind, CONTROLLER_NODE, goal_trajectory
-from hvsa_control.cmd_plan import number, PlanStep, play_plan, PlayPlan
+from hvsa_control.cmd_plan import BadArgument, command_kind, CONTROLLER_NODE, DEFAULT_MAX_TIME
+from hvsa_control.cmd_plan import goal_trajectory, MAX_TIME_LIMIT, number, PlanStep, play_plan
+from hvsa_control.cmd_plan import PlayPlan
 from hvsa_control.cmd_plan import pretension_command, PRETENSION_RAMP, PretensionCommand
-from hvsa_control.cmd_plan import Setpoint, SIM_NODE, torque_command, TORQUE_TIME_CONSTANT
+from hvsa_control.cmd_plan import Setpoint, shown, SIM_NODE, torque_command, TORQUE_TIME_CONSTANT
 from hvsa_control.cmd_plan import TorqueCommand, TrajectoryCommand, waypoint_trajectory
 from hvsa_control.errors import HvsaError
 from hvsa_control.ros_io import joint_state, SETPOINT, stamp
@@ -65,6 +67,8 @@ if TYPE_CHECKING:
     from hvsa_sim.scenario import Scenario
 
 PROG: Final = 'hvsa_cmd'
+#: Most ``--also-wait-for`` nodes.
+MAX_ALSO: Final = 16
 #: Scenario assumed to run on the nodes when ``--scenario`` is not given.
 DEFAULT_SCENARIO: Final = 'antagonistic_ii'
 #: Wall seconds to wait for the subscribers' acknowledgement of a message.
@@ -142,6 +146,10 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument('--also-wait-for', action='append', default=[], metavar='NODE',
                         help='also wait until this node (e.g. hvsa_recorder; relative to '
                         '--namespace or absolute) subscribes each topic; repeatable')
+    common.add_argument('--max-time', default=repr(DEFAULT_MAX_TIME), metavar='S',
+                        help='largest time accepted in any argument, s (simulated times, '
+                        f'durations, --wait; default %(default)s, at most {MAX_TIME_LIMIT:.0f} '
+                        'that a ROS stamp holds)')
     parser = argparse.ArgumentParser(
         prog=PROG, description=__doc__.split('\n')[0].replace('``', ''),
         epilog='Exit codes: 0 sent, 1 graph problem, 2 bad input. ROS arguments go after '
@@ -199,8 +207,9 @@ def absolute_namespace(value: str) -> str:
     try:
         validate_namespace(namespace)
     except Exception as exc:  # noqa: BLE001  (rclpy raises InvalidNamespaceException)
-        raise BadArgument('--namespace', f'{value!r} is not a valid ROS namespace: {exc}'
-                          ) from None
+        reason = str(exc).splitlines()[0]
+        raise BadArgument('--namespace', f'{shown(value)} is not a valid ROS namespace: '
+                          f'{reason}') from None
     return namespace
 
 
@@ -209,6 +218,19 @@ def node_path(namespace: str, name: str) -> str:
     if name.startswith('/'):
         return name
     return f'{namespace.rstrip("/")}/{name}'
+
+
+def node_argument(argument: str, namespace: str, name: str) -> str:
+    """The absolute name of a node given on the command line; BadArgument if invalid."""
+    path = node_path(namespace, name)
+    parent, _, base = path.rpartition('/')
+    try:
+        validate_node_name(base)
+        validate_namespace(parent or '/')
+    except Exception as exc:  # noqa: BLE001  (rclpy raises Invalid*Exception)
+        raise BadArgument(argument, f'{shown(name)} is not a valid ROS node name: '
+                          f'{str(exc).splitlines()[0]}') from None
+    return path
 
 
 def _scenario(argument: str, name: str) -> Scenario:
@@ -229,8 +251,13 @@ def parse_request(argv: Sequence[str]) -> Request:
     """
     args = build_parser().parse_args(list(argv))
     namespace = absolute_namespace(args.namespace)
-    wait = number('--wait', args.wait, minimum=0.0, unit='s')
-    also = tuple(node_path(namespace, n) for n in args.also_wait_for)
+    max_time = number('--max-time', args.max_time, positive=True, maximum=MAX_TIME_LIMIT,
+                      unit='s')
+    wait = number('--wait', args.wait, minimum=0.0, maximum=max_time, unit='s')
+    if len(args.also_wait_for) > MAX_ALSO:
+        raise BadArgument('--also-wait-for', f'at most {MAX_ALSO} nodes, got '
+                          f'{len(args.also_wait_for)}')
+    also = tuple(node_argument('--also-wait-for', namespace, n) for n in args.also_wait_for)
     if args.command == 'play':
         scenario = _scenario('SCENARIO', args.play_scenario)
         if args.scenario is not None:
@@ -242,7 +269,8 @@ def parse_request(argv: Sequence[str]) -> Request:
                                   f'{args.play_scenario!r}; the nodes must run a scenario '
                                   'with the same robot')
     else:
-        scenario = _scenario('--scenario', args.scenario or DEFAULT_SCENARIO)
+        scenario = _scenario('--scenario', DEFAULT_SCENARIO if args.scenario is None
+                             else args.scenario)
     joints = tuple(scenario.plant.joint_names)
     common = {'command': args.command, 'namespace': namespace, 'wait': wait, 'also': also}
     if args.command == 'trajectory':
@@ -251,20 +279,20 @@ def parse_request(argv: Sequence[str]) -> Request:
                 raise BadArgument('--waypoints', 'give either --waypoints or --to with '
                                   '--duration, not both')
             return Request(**common, setpoint=waypoint_trajectory(args.waypoints, args.start,
-                                                                  joints))
+                                                                  joints, max_time))
         if args.to is None or args.duration is None:
             raise BadArgument('--to' if args.to is None else '--duration', 'a move needs '
                               '--to (rad, one per joint) and --duration (s), or --waypoints')
         return Request(**common, setpoint=goal_trajectory(args.to, args.duration, args.start,
-                                                          joints))
+                                                          joints, max_time))
     if args.command == 'pretension':
         n_pretension = scenario.plant.model().n_pretension
         return Request(**common, setpoint=pretension_command(args.value, n_pretension,
                                                              args.ramp))
     if args.command == 'torque':
         return Request(**common, setpoint=torque_command(args.value, joints, args.at,
-                                                         args.time_constant))
-    return Request(**common, plan=play_plan(scenario, args.lead),
+                                                         args.time_constant, max_time))
+    return Request(**common, plan=play_plan(scenario, args.lead, max_time),
                    sim_wait=not args.no_sim_wait)
 
 
@@ -732,7 +760,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``hvsa_cmd``; returns the exit code (see the module docstring)."""
     args = list(sys.argv[1:] if argv is None else argv)
     try:
-        request = parse_request(remove_ros_args(args=[PROG, *args])[1:])
+        try:
+            own = remove_ros_args(args=[PROG, *args])[1:]
+        except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError
+            raise BadArgument('--ros-args', str(exc).split(', at ')[0]) from None
+        request = parse_request(own)
     except BadArgument as exc:
         print(f'{PROG}: error: {exc}', file=sys.stderr)
         return 2

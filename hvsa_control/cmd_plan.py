@@ -30,7 +30,7 @@ from typing import Final, Sequence, TYPE_CHECKING, Union
 import numpy as np
 
 from hvsa_control import topics
-from hvsa_control.clock import NS_PER_S, seconds
+from hvsa_control.clock import NS_PER_S, seconds, STAMP_MAX_S
 from hvsa_control.controller import Controller
 from hvsa_control.errors import HvsaError, InputError
 from hvsa_control.reference import Waypoint
@@ -45,6 +45,21 @@ SIM_NODE: Final = topics.SIM_NODE
 #: Parameters hvsa_cmd sets before a setpoint that the nodes read on arrival.
 PRETENSION_RAMP: Final = 'pretension_ramp_time'
 TORQUE_TIME_CONSTANT: Final = 'external_torque_time_constant'
+#: s, the ranges the controller node declares for them (and the simulator for the time
+#: constant); a value outside would be refused by the node after hvsa_cmd started.
+PRETENSION_RAMP_RANGE: Final = (1e-3, 600.0)
+TORQUE_TIME_CONSTANT_RANGE: Final = (0.0, 10.0)
+
+#: s, default of ``--max-time``: the largest time argument (simulated times, durations,
+#: ``--wait``); the simulator accepts runs of at most this long.
+DEFAULT_MAX_TIME: Final = 1e6
+#: s, the most ``--max-time`` may be: the latest time a builtin_interfaces/Time holds.
+MAX_TIME_LIMIT: Final = STAMP_MAX_S
+#: rad or N m, the largest magnitude of a position, pretension or torque. Far beyond any
+#: joint; it refuses typos such as 1e308, whose arithmetic in the laws would overflow.
+MAX_MAGNITUDE: Final = 1e6
+#: Most points of one ``--waypoints`` trajectory.
+MAX_WAYPOINTS: Final = 10_000
 
 
 class BadArgument(HvsaError, ValueError):
@@ -61,20 +76,30 @@ class BadArgument(HvsaError, ValueError):
         super().__init__(f'{argument}: {problem}')
 
 
+def shown(text: object) -> str:
+    """``repr(text)``, shortened for a message when it is long."""
+    if isinstance(text, str) and len(text) > 60:
+        return f'{text[:40]!r}... ({len(text)} characters)'
+    return repr(text)
+
+
 def to_ns(value: float) -> int:
     """Whole nanoseconds of ``value`` seconds, rounded as the simulator stamps its states."""
     return int(round(value * NS_PER_S))
 
 
 def number(argument: str, value: float | str, *, minimum: float | None = None,
-           positive: bool = False, unit: str = '') -> float:
-    """A finite float, optionally ``>= minimum`` or ``> 0``.
+           positive: bool = False, maximum: float | None = None, unit: str = '') -> float:
+    """A finite float, optionally ``>= minimum`` or ``> 0``, and ``<= maximum``.
+
+    ``-0`` is read as 0.
 
     Args:
         argument: name for the error message.
         value: the value (a string is parsed).
         minimum: smallest allowed value (inclusive).
         positive: require ``> 0``.
+        maximum: largest allowed value (inclusive).
         unit: unit for the error message, e.g. ``'s'``.
 
     Raises:
@@ -84,15 +109,40 @@ def number(argument: str, value: float | str, *, minimum: float | None = None,
     unit_in = f' in {unit}' if unit else ''
     try:
         x = float(value)
-    except (TypeError, ValueError):
-        raise BadArgument(argument, f'expected a number{unit_in}, got {value!r}') from None
+    except (TypeError, ValueError, OverflowError):
+        raise BadArgument(argument, f'expected a number{unit_in}, got {shown(value)}'
+                          ) from None
     if not math.isfinite(x):
-        raise BadArgument(argument, f'must be a finite number{unit_in}, got {value!r}')
+        raise BadArgument(argument, f'must be a finite number{unit_in}, got {shown(value)}')
+    x += 0.0  # -0.0 -> 0.0
     if positive and not x > 0.0:
         raise BadArgument(argument, f'must be > 0{suffix}, got {x!r}')
     if minimum is not None and x < minimum:
-        raise BadArgument(argument, f'must be >= {minimum:g}{suffix}, got {x!r}')
+        raise BadArgument(argument, f'must be >= {minimum:.10g}{suffix}, got {x!r}')
+    if maximum is not None and x > maximum:
+        raise BadArgument(argument, f'must be <= {maximum:.10g}{suffix}, got {x!r}')
     return x
+
+
+def time_argument(argument: str, value: float | str, max_time: float, *,
+                  positive: bool = False) -> int:
+    """A time argument (s, ``>= 0`` or ``> 0``, at most ``max_time``) in whole nanoseconds.
+
+    Raises:
+        BadArgument: naming ``argument``; also for a positive time below 1 ns.
+    """
+    limit = f' (--max-time; at most {MAX_TIME_LIMIT:.0f} s fit a ROS stamp)'
+    try:
+        x = number(argument, value, positive=positive, minimum=0.0, maximum=max_time,
+                   unit='s')
+    except BadArgument as exc:
+        if 'must be <=' in exc.problem:
+            raise BadArgument(argument, exc.problem + limit) from None
+        raise
+    ns = to_ns(x)
+    if positive and ns <= 0:
+        raise BadArgument(argument, f'must be at least 1 ns, got {value!r} s')
+    return ns
 
 
 # -- setpoints ---------------------------------------------------------------------------
@@ -136,59 +186,75 @@ class TorqueCommand:
 Setpoint = Union[TrajectoryCommand, PretensionCommand, TorqueCommand]
 
 
+def _magnitude(argument: str, value: float | str, unit: str) -> float:
+    return number(argument, value, minimum=-MAX_MAGNITUDE, maximum=MAX_MAGNITUDE, unit=unit)
+
+
 def _vector(argument: str, values: Sequence[float | str], names: Sequence[str], what: str,
             unit: str) -> tuple[float, ...]:
     if len(values) != len(names):
         raise BadArgument(argument, f'needs {len(names)} value(s) in {unit}, one per {what} '
                           f'({", ".join(names)}), got {len(values)}')
-    return tuple(number(argument, v, unit=unit) for v in values)
+    return tuple(_magnitude(argument, v, unit) for v in values)
+
+
+def _ends_in_time(argument: str, start_ns: int, end_ns: int, max_time: float) -> None:
+    if seconds(start_ns + end_ns) > max_time:
+        raise BadArgument(argument, f'the move would end at t = {(start_ns + end_ns) / 1e9:g} '
+                          f's, after --max-time {max_time:g} s')
 
 
 def goal_trajectory(to: Sequence[float | str], duration: float | str, start: float | str,
-                    joint_names: Sequence[str]) -> TrajectoryCommand:
+                    joint_names: Sequence[str],
+                    max_time: float = DEFAULT_MAX_TIME) -> TrajectoryCommand:
     """A rest-to-rest move to ``to`` (rad) lasting ``duration`` (s), starting at ``start``.
 
     Raises:
-        BadArgument: naming ``--to``, ``--duration`` or ``--start``.
+        BadArgument: naming ``--to``, ``--duration`` or ``--start`` (the move must end by
+            ``max_time``).
     """
     positions = _vector('--to', to, joint_names, 'joint', 'rad')
-    time_ns = to_ns(number('--duration', duration, positive=True, unit='s'))
-    if time_ns <= 0:
-        raise BadArgument('--duration', f'must be at least 1 ns, got {duration!r} s')
+    time_ns = time_argument('--duration', duration, max_time, positive=True)
+    start_ns = time_argument('--start', start, max_time)
+    _ends_in_time('--duration', start_ns, time_ns, max_time)
     return TrajectoryCommand(tuple(joint_names), (TrajectoryPoint(time_ns, positions),),
-                             _start_ns('--start', start))
+                             start_ns)
 
 
 def waypoint_trajectory(tokens: Sequence[str], start: float | str,
-                        joint_names: Sequence[str]) -> TrajectoryCommand:
+                        joint_names: Sequence[str],
+                        max_time: float = DEFAULT_MAX_TIME) -> TrajectoryCommand:
     """Points from ``TIME:POS[,POS...]`` tokens (time_from_start in s, positions in rad).
 
     Tokens may also hold several whitespace-separated points (one quoted argument).
 
     Raises:
         BadArgument: naming ``--waypoints`` (format, count per joint, finite values, strictly
-            increasing times > 0) or ``--start``.
+            increasing times > 0, at most :data:`MAX_WAYPOINTS` points ending by
+            ``max_time``) or ``--start``.
     """
+    start_ns = time_argument('--start', start, max_time)
     form = (f'TIME:POSITION[,POSITION...] with time_from_start in s and one position in rad '
             f'per joint ({", ".join(joint_names)})')
     points: list[TrajectoryPoint] = []
     for token in ' '.join(tokens).split():
+        if len(points) == MAX_WAYPOINTS:
+            raise BadArgument('--waypoints', f'at most {MAX_WAYPOINTS} points per trajectory')
         time_text, sep, positions_text = token.partition(':')
         if not sep or not time_text or not positions_text:
-            raise BadArgument('--waypoints', f'{token!r} is not {form}')
-        time_s = number('--waypoints', time_text, positive=True, unit='s')
-        time_ns = to_ns(time_s)
+            raise BadArgument('--waypoints', f'{shown(token)} is not {form}')
+        time_ns = time_argument('--waypoints', time_text, max_time, positive=True)
         if points and time_ns <= points[-1].time_ns:
-            raise BadArgument('--waypoints', f'times must increase strictly; {time_s!r} s '
-                              f'comes after {seconds(points[-1].time_ns)!r} s')
-        if time_ns <= 0:
-            raise BadArgument('--waypoints', f'time {time_text!r} s is below 1 ns')
+            raise BadArgument('--waypoints', f'times must increase strictly; '
+                              f'{seconds(time_ns)!r} s comes after '
+                              f'{seconds(points[-1].time_ns)!r} s')
         positions = _vector('--waypoints', positions_text.split(','), joint_names, 'joint',
                             'rad')
         points.append(TrajectoryPoint(time_ns, positions))
     if not points:
         raise BadArgument('--waypoints', f'give at least one point, as {form}')
-    return TrajectoryCommand(tuple(joint_names), tuple(points), _start_ns('--start', start))
+    _ends_in_time('--waypoints', start_ns, points[-1].time_ns, max_time)
+    return TrajectoryCommand(tuple(joint_names), tuple(points), start_ns)
 
 
 def pretension_command(values: Sequence[float | str], n_pretension: int,
@@ -196,39 +262,39 @@ def pretension_command(values: Sequence[float | str], n_pretension: int,
     """w_n (N m, >= 0): one value for every null-space direction, or one per direction.
 
     Raises:
-        BadArgument: naming ``VALUE`` (count, finite, >= 0) or ``--ramp`` (finite, > 0).
+        BadArgument: naming ``VALUE`` (count, finite, 0 ... :data:`MAX_MAGNITUDE`) or
+            ``--ramp`` (within :data:`PRETENSION_RAMP_RANGE`).
     """
     if len(values) not in (1, n_pretension):
         raise BadArgument('VALUE', f'give one pretension in N m (used for all '
                           f'{n_pretension} null-space directions) or {n_pretension}, got '
                           f'{len(values)}')
-    parsed = tuple(number('VALUE', v, unit='N m') for v in values)
+    parsed = tuple(_magnitude('VALUE', v, 'N m') for v in values)
     if min(parsed) < 0.0:
         raise BadArgument('VALUE', f'must be >= 0 N m (a negative pretension makes the '
                           f'tendons push), got {list(parsed)}')
     if len(parsed) == 1:
         parsed = parsed * n_pretension
-    ramp_s = None if ramp is None else number('--ramp', ramp, positive=True, unit='s')
+    low, high = PRETENSION_RAMP_RANGE
+    ramp_s = None if ramp is None else number('--ramp', ramp, minimum=low, maximum=high,
+                                              unit='s')
     return PretensionCommand(parsed, ramp_s)
 
 
 def torque_command(values: Sequence[float | str], joint_names: Sequence[str],
-                   at: float | str = 0.0,
-                   time_constant: float | str | None = None) -> TorqueCommand:
+                   at: float | str = 0.0, time_constant: float | str | None = None,
+                   max_time: float = DEFAULT_MAX_TIME) -> TorqueCommand:
     """An external-torque step to ``values`` (N m per joint) at ``at`` (s; 0: now).
 
     Raises:
-        BadArgument: naming ``VALUE`` (count, finite), ``--at`` (finite, >= 0) or
-            ``--time-constant`` (finite, >= 0).
+        BadArgument: naming ``VALUE`` (count, finite, magnitude), ``--at`` (0 ... ``max_time``)
+            or ``--time-constant`` (within :data:`TORQUE_TIME_CONSTANT_RANGE`).
     """
     tau = _vector('VALUE', values, joint_names, 'joint', 'N m')
+    low, high = TORQUE_TIME_CONSTANT_RANGE
     tc = (None if time_constant is None
-          else number('--time-constant', time_constant, minimum=0.0, unit='s'))
-    return TorqueCommand(tuple(joint_names), tau, _start_ns('--at', at), tc)
-
-
-def _start_ns(argument: str, value: float | str) -> int:
-    return to_ns(number(argument, value, minimum=0.0, unit='s'))
+          else number('--time-constant', time_constant, minimum=low, maximum=high, unit='s'))
+    return TorqueCommand(tuple(joint_names), tau, time_argument('--at', at, max_time), tc)
 
 
 # -- play ----------------------------------------------------------------------------------
@@ -325,7 +391,8 @@ def _event_command(event: TimelineEvent, at_ns: int, joint_names: tuple[str, ...
              ParameterSetting(SIM_NODE, TORQUE_TIME_CONSTANT, tc)))
 
 
-def play_plan(scenario: Scenario, lead: float = 0.0) -> PlayPlan:
+def play_plan(scenario: Scenario, lead: float | str = 0.0,
+              max_time: float = DEFAULT_MAX_TIME) -> PlayPlan:
     """The timeline of ``scenario`` as ``hvsa_cmd play`` sends it.
 
     Events at t = 0 and trajectory / external-torque events are sent before simulated time
@@ -341,10 +408,16 @@ def play_plan(scenario: Scenario, lead: float = 0.0) -> PlayPlan:
         lead: how early (simulated s) to send events that wait for the simulated time.
 
     Raises:
-        BadArgument: ``--lead`` not finite or < 0, or the controller would refuse an event at
-            t = 0 (naming the timeline entry).
+        BadArgument: ``--lead`` not finite, < 0 or beyond ``max_time``; naming ``SCENARIO``:
+            a run longer than ``max_time``, a ramp or time constant the nodes' parameters
+            refuse, or an event the controller would refuse at t = 0 (naming the timeline
+            entry).
     """
-    lead_ns = to_ns(number('--lead', lead, minimum=0.0, unit='s'))
+    lead_ns = time_argument('--lead', lead, max_time)
+    if scenario.duration > max_time:
+        raise BadArgument('SCENARIO', f'runs {scenario.duration:g} s, longer than --max-time '
+                          f'{max_time:g} s')
+    _check_parameter_ranges(scenario)
     end_ns = to_ns(scenario.duration)
     names = tuple(scenario.plant.joint_names)
     dry = scenario.build_controller(with_timeline=False)
@@ -372,6 +445,22 @@ def play_plan(scenario: Scenario, lead: float = 0.0) -> PlayPlan:
                         parameters, note)
         (pending if waits else immediate).append(step)
     return PlayPlan(scenario.name, tuple(immediate + pending), end_ns, tuple(skipped))
+
+
+def _check_parameter_ranges(scenario: Scenario) -> None:
+    """Refuse ramps and time constants outside the ranges the nodes declare for them."""
+    for index, event in enumerate(scenario.timeline):
+        if event.pretension is not None:
+            key, value = 'pretension.ramp', event.pretension.ramp
+            low, high = PRETENSION_RAMP_RANGE
+        elif event.external_torque is not None:
+            key, value = 'external_torque.time_constant', event.external_torque.time_constant
+            low, high = TORQUE_TIME_CONSTANT_RANGE
+        else:
+            continue
+        if not low <= value <= high:
+            raise BadArgument('SCENARIO', f'timeline[{index}].{key} = {value:g} s is outside '
+                              f'[{low:g}, {high:g}] s, the range the nodes accept for it')
 
 
 def command_kind(command: Setpoint) -> str:

@@ -101,7 +101,7 @@ def test_waypoints_quoted_or_as_separate_words_give_the_same_points() -> None:
     (['pretension', '-1'], 'VALUE', 'tendons push'),
     (['pretension', 'nan'], 'VALUE', 'finite'),
     (['pretension', '1', '2'], 'VALUE', 'give one pretension'),
-    (['pretension', '5', '--ramp', '0'], '--ramp', '> 0'),
+    (['pretension', '5', '--ramp', '0'], '--ramp', '>= 0.001'),
     (['torque', '1', '2'], 'VALUE', 'needs 1 value'),
     (['torque', '1', '--time-constant', '-0.1'], '--time-constant', '>= 0'),
     (['torque', '1', '--at', 'inf'], '--at', 'finite'),
