@@ -1,51 +1,124 @@
-"""``hvsa_analyze``: a side-by-side metrics table and overlaid figures from rosbag2 bags."""
+"""``hvsa_analyze``: a side-by-side metrics table and overlaid figures from rosbag2 bags.
+
+Exit codes: 0 done, 2 refused input (an argument, a bag that cannot be read, an output that
+cannot be written); nothing is written then.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 from pathlib import Path
 import sys
 from typing import Sequence
 
+import yaml
+
 from hvsa_control.analysis import compute_metrics, markdown_table, text_table, Windows
 from hvsa_control.analysis import windows_from_bag
-from hvsa_control.bagio import read_bag
-from hvsa_control.errors import HvsaError
+from hvsa_control.bagio import BagData, read_bag
+from hvsa_control.errors import ConfigError, HvsaError
+
+PROG = 'hvsa_analyze'
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='hvsa_analyze', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n')[0])
     parser.add_argument('bags', nargs='+', help='bag directories (offline or recorded)')
-    parser.add_argument('--figure', help='write the overlaid figure to this PNG')
+    parser.add_argument('--figure', help='write the overlaid figure to this file (.png, .pdf, '
+                        '.svg, ...)')
     parser.add_argument('--markdown', help='write the table as markdown to this file')
-    parser.add_argument('--tracking-window', nargs=2, type=float, metavar=('START', 'END'),
+    parser.add_argument('--tracking-window', nargs=2, metavar=('START', 'END'),
                         help='s; default: the scenario stored in the bag, else 2 4')
-    parser.add_argument('--settle-window', type=float, help='s; default 0.5')
-    parser.add_argument('--force-time', type=float, help='s; default 1.9')
+    parser.add_argument('--settle-window', help='s; default 0.5')
+    parser.add_argument('--force-time', help='s; default 1.9')
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def _seconds(argument: str, text: str, positive: bool = False) -> float:
+    """A finite time in s (``>= 0``, or ``> 0``); ConfigError naming ``argument``."""
     try:
-        bags = [read_bag(Path(p)) for p in args.bags]
-        base = windows_from_bag(bags[0])
+        value = float(text)
+    except ValueError:
+        raise ConfigError(argument, f'expected a number in s, got {text!r:.60}') from None
+    if not math.isfinite(value) or value < 0.0 or (positive and value == 0.0):
+        relation = '> 0' if positive else '>= 0'
+        raise ConfigError(argument, f'must be a finite time {relation} s, got {text!r:.60}')
+    return value + 0.0
+
+
+def _output(argument: str, name: str | None, figure: bool = False) -> Path | None:
+    """An output file whose folder exists and is writable; ConfigError naming ``argument``."""
+    if name is None:
+        return None
+    path = Path(name)
+    if not name or path.is_dir():
+        raise ConfigError(argument, f'{name!r:.80} is a folder; give a file name')
+    folder = path.parent
+    if not folder.is_dir():
+        raise ConfigError(argument, f'folder {folder} does not exist')
+    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise ConfigError(argument, f'{path} cannot be written (no permission)')
+    if figure:
+        from matplotlib.backend_bases import FigureCanvasBase
+        formats = FigureCanvasBase.get_supported_filetypes()
+        if path.suffix.lstrip('.').lower() not in formats:
+            raise ConfigError(argument, f'{path.suffix or "no suffix"} is not a figure format; '
+                              f'use one of {", ".join("." + f for f in sorted(formats))}')
+    return path
+
+
+def _read(name: str) -> BagData:
+    try:
+        return read_bag(Path(name))
+    except HvsaError:
+        raise
+    except (OSError, ValueError, yaml.YAMLError) as exc:
+        raise ConfigError(name, f'cannot be read as a bag: {exc}') from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``hvsa_analyze``; returns the exit code (see the module docstring)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse: usage error (2) or --help (0)
+        return int(exc.code or 0)
+    try:
+        tracking = None
+        if args.tracking_window:
+            start, end = (_seconds('--tracking-window', t) for t in args.tracking_window)
+            if not start < end:
+                raise ConfigError('--tracking-window', f'START must be before END, got '
+                                  f'{start:g} {end:g}')
+            tracking = (start, end)
+        settle = (None if args.settle_window is None
+                  else _seconds('--settle-window', args.settle_window, positive=True))
+        force = None if args.force_time is None else _seconds('--force-time', args.force_time)
+        figure = _output('--figure', args.figure, figure=True)
+        markdown = _output('--markdown', args.markdown)
+        bags = [_read(p) for p in args.bags]
+        try:
+            base = windows_from_bag(bags[0])
+        except (ValueError, KeyError, TypeError) as exc:
+            raise ConfigError(args.bags[0], f'its hvsa.scenario_yaml metadata is not a '
+                              f'scenario: {exc!r:.80}') from None
         windows = Windows(
-            tuple(args.tracking_window) if args.tracking_window else base.tracking,
-            args.settle_window if args.settle_window is not None else base.settle,
-            args.force_time if args.force_time is not None else base.force_sample_time)
+            tracking if tracking is not None else base.tracking,
+            settle if settle is not None else base.settle,
+            force if force is not None else base.force_sample_time)
         metrics = [compute_metrics(b, windows) for b in bags]
     except HvsaError as exc:
-        print(f'hvsa_analyze: error: {exc}', file=sys.stderr)
+        print(f'{PROG}: error: {exc}', file=sys.stderr)
         return 2
     print(text_table(metrics, windows))
-    if args.markdown:
-        Path(args.markdown).write_text(markdown_table(metrics, windows) + '\n')
-        print(f'markdown table written to {args.markdown}', file=sys.stderr)
-    if args.figure:
+    if markdown is not None:
+        markdown.write_text(markdown_table(metrics, windows) + '\n')
+        print(f'markdown table written to {markdown}', file=sys.stderr)
+    if figure is not None:
         from hvsa_control.plotting import plot_runs
-        plot_runs(bags, args.figure)
-        print(f'figure written to {args.figure}', file=sys.stderr)
+        plot_runs(bags, figure)
+        print(f'figure written to {figure}', file=sys.stderr)
     return 0
 
 

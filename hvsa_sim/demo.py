@@ -29,7 +29,9 @@ import yaml
 from hvsa_control.analysis import compute_metrics, markdown_table, RunMetrics, text_table
 from hvsa_control.analysis import windows_from_bag
 from hvsa_control.bagio import read_bag
-from hvsa_control.errors import HvsaError
+from hvsa_control.clock import nanoseconds
+from hvsa_control.errors import ConfigError, HvsaError
+from hvsa_control.yamlio import load_yaml_file
 from hvsa_sim import study
 from hvsa_sim.runner import simulate, write_bag
 from hvsa_sim.scenario import load_scenario, resolve_scenario_path
@@ -169,7 +171,9 @@ def run_graph(scenario_path: Path, name: str, out: Path, env: dict[str, str],
 
 def _scenario_file(name: str, out: Path, control_period: float | None) -> Path:
     """The scenario the graph runs, copied into the output folder (with the faster period)."""
-    data = yaml.safe_load(resolve_scenario_path(name).read_text())
+    data = load_yaml_file(resolve_scenario_path(name))
+    if not isinstance(data, dict):
+        raise ConfigError(name, 'must contain a mapping at the top level')
     if control_period is not None:
         data['control_period'] = control_period
     path = out / 'scenarios' / f'{name}.yaml'
@@ -200,7 +204,10 @@ def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float
         raise HvsaError(f'output folder {out} exists already; choose a new one')
     for name in laws:
         resolve_scenario_path(name)
-    out.mkdir(parents=True)
+    try:
+        out.mkdir(parents=True)
+    except OSError as exc:
+        raise ConfigError('--out', f'cannot create {out}: {exc.strerror}') from None
     try:
         paths = {name: _scenario_file(name, out, control_period) for name in laws}
     except HvsaError:
@@ -267,6 +274,21 @@ def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float
     return 0 if all(c.passed for c in checks) else 1
 
 
+def _control_period(text: str) -> float:
+    """``--control-period``: a finite time > 0 s in whole nanoseconds, at most 1 s."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a number in s, got {text!r:.60}') from None
+    if not 0.0 < value <= 1.0:  # also refuses nan
+        raise argparse.ArgumentTypeError(f'must be > 0 s and at most 1 s, got {text!r:.60}')
+    try:
+        nanoseconds('--control-period', value)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(exc.problem) from None
+    return value
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='hvsa_demo', description=__doc__.split('\n')[0])
     stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
@@ -275,12 +297,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     parser.add_argument('--laws', nargs='+', default=list(LAWS), metavar='SCENARIO',
                         help=f'scenarios to run on the graph (default: {" ".join(LAWS)})')
-    parser.add_argument('--control-period', type=float, metavar='S',
+    parser.add_argument('--control-period', type=_control_period, metavar='S',
                         help="run the graph at this control period instead of the paper's "
                         '0.1 ms (e.g. 0.001: ten times fewer round trips)')
     parser.add_argument('--offline', action='store_true',
                         help='run the offline study of all five scenarios instead')
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: usage error (2) or --help (0)
+        return int(exc.code or 0)
     if args.offline:
         return study.main(['--out', args.out or f'out/study-{stamp}', '--storage', args.storage])
     out = Path(args.out or f'out/demo-{stamp}')
