@@ -143,12 +143,16 @@ def load_yaml(text: str, source: str) -> Any:
         line = text.count('\n', 0, bad.start()) + 1
         raise ConfigError(source, f'holds the control character U+{ord(bad.group()):04X} on '
                           f'line {line}; it must be YAML text')
-    loader = HvsaLoader(text)
+    loader = None
     try:
+        loader = HvsaLoader(text)  # its reader refuses characters YAML does not allow
         return loader.get_single_data()
+    except yaml.reader.ReaderError as exc:
+        raise ConfigError(source, f'holds the character U+{exc.character:04X} at position '
+                          f'{exc.position}, which YAML does not allow') from None
     except yaml.YAMLError as exc:
         parts = [getattr(exc, 'context', None), getattr(exc, 'problem', None)]
-        problem = ', '.join(str(p) for p in parts if p) or str(exc)
+        problem = ' '.join((', '.join(str(p) for p in parts if p) or str(exc)).split())
         raise ConfigError(source, f'is not valid YAML{_where(exc)}: {problem}') from None
     except RecursionError:
         raise ConfigError(source, f'is nested too deeply (at most {MAX_DEPTH} levels)'
@@ -156,9 +160,11 @@ def load_yaml(text: str, source: str) -> Any:
     except (ValueError, OverflowError, TypeError) as exc:
         # Constructors of tagged or implicit scalars: an integer of more than 4300 digits,
         # a date such as 2024-13-45, ``!!float abc``.
-        raise ConfigError(source, f'has a value YAML cannot construct: {exc}') from None
+        raise ConfigError(source, f'has a value YAML cannot construct: '
+                          f'{" ".join(str(exc).split())}') from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def load_yaml_file(path: Path | str, max_bytes: int = MAX_FILE_BYTES) -> Any:

@@ -87,6 +87,9 @@ SIM_BYTES_PER_SAMPLE = 640
 #: bytes per message while a bag is read back for the metrics (bagio.read_bag keeps three
 #: small arrays per JointState until the end; measured: about 550).
 READ_BYTES_PER_MESSAGE = 640
+#: bytes a run allocates whatever its length: the bag writer's and reader's type store and
+#: buffers (measured: about 5 MB the first time in a process).
+MEMORY_FIXED_BYTES = 16 << 20
 #: bytes per message in the bag beyond its CDR payload: the storage's record, index and page
 #: slack (measured: mcap about 45, sqlite3 about 30).
 BAG_BYTES_PER_MESSAGE = 96
@@ -145,8 +148,8 @@ def estimate_run(scenario: Scenario) -> RunEstimate:
     messages = MESSAGES_PER_SAMPLE
     bag_bytes = BAG_FIXED_BYTES + samples * (cdr + messages * BAG_BYTES_PER_MESSAGE)
     # The log, the outputs while simulating, then the bag read back (its stacked arrays too).
-    memory = log_bytes + samples * (SIM_BYTES_PER_SAMPLE + messages * READ_BYTES_PER_MESSAGE
-                                    + 8 * floats)
+    memory = MEMORY_FIXED_BYTES + log_bytes + samples * (
+        SIM_BYTES_PER_SAMPLE + messages * READ_BYTES_PER_MESSAGE + 8 * floats)
     return RunEstimate(steps, samples, log_bytes, memory, bag_bytes)
 
 

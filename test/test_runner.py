@@ -139,3 +139,35 @@ def test_cli_reports_a_law_fault_with_exit_1_and_keeps_the_bag(tmp_path):
     assert data.custom['hvsa.fault'].startswith("law 'ii' stopped")
     link = data.topic(topics.LINK_STATE)
     assert 0 < len(link.t) < 10 and np.isfinite(link.position).all()
+
+
+def test_the_memory_estimate_covers_what_a_run_takes(tmp_path):
+    """What hvsa_scenario checks before starting is at least what the run then allocates."""
+    import tracemalloc
+
+    from hvsa_sim.runner import estimate_run
+
+    scenario = load_scenario('antagonistic_ii', {**SHORT, 'duration': 0.2, 'record_period': None})
+    estimate = estimate_run(scenario)
+    assert estimate.samples == 2000 and estimate.steps == 2000
+    tracemalloc.start()
+    try:
+        log = simulate(scenario)
+        read_bag(write_bag(log, tmp_path / 'bag'))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(log.t) == estimate.samples
+    assert log.state.nbytes * 2 < estimate.log_bytes  # the state is one array of several
+    assert peak <= estimate.memory_bytes <= 4 * peak  # an upper estimate, but a useful one
+
+
+@pytest.mark.parametrize('law, storage', [('antagonistic_ii', 'mcap'),
+                                          ('antagonistic_pd', 'sqlite3')])
+def test_the_disk_estimate_covers_the_bag(law, storage, tmp_path):
+    from hvsa_sim.runner import estimate_run
+
+    scenario = load_scenario(law, {**SHORT, 'duration': 0.3, 'record_period': None})
+    bag = write_bag(simulate(scenario), tmp_path / 'bag', storage)
+    on_disk = sum(p.stat().st_size for p in bag.rglob('*') if p.is_file())
+    assert on_disk <= estimate_run(scenario).bag_bytes <= 4 * on_disk

@@ -1,6 +1,7 @@
 """Scenario files: every shipped one validates; bad input is refused by name, before running."""
 
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -8,7 +9,8 @@ import pytest
 import yaml
 
 from hvsa_control.errors import ConfigError
-from hvsa_sim.scenario import load_scenario, shipped_scenarios
+from hvsa_control.yamlio import load_yaml
+from hvsa_sim.scenario import load_scenario, scenario_from_mapping, shipped_scenarios
 
 REPO = Path(__file__).resolve().parent.parent
 STUDY = ['antagonistic_ii', 'antagonistic_pd', 'antagonistic_ii_perturbed',
@@ -44,6 +46,14 @@ BAD = [
     ({'record_period': 2.5e-4}, 'record_period', 'multiple of control_period'),
     ({'controller.law': 'lqr'}, 'law', 'registered'),
     ({'controller.gains': {'kq': 1.0}}, 'gains.kq', 'unknown gain'),
+    ({'controller.gains.use_external_torque': 'false'}, 'controller.gains.use_external_torque',
+     'expected true or false'),
+    ({'controller.gains.kp': 'stiff'}, 'controller.gains.kp', 'a list of numbers'),
+    ({'controller.gains.kz1': [[1.0, 2.0], [3.0]]}, 'controller.gains.kz1', 'equal length'),
+    ({'controller.gains.kz1': [1.0, 2.0, 3.0]}, 'controller.gains.kz1', 'needs 2 diagonal'),
+    ({'plant.link_inertia': [[1.0], [1.0, 2.0]]}, 'plant.link_inertia', 'equal length'),
+    ({'duration': 10**400}, 'duration', 'finite'),
+    ({'duration': 1e10}, 'duration', 'ROS stamp'),
     ({'timeline': [{'at': 0.0, 'pretension': {'value': [-1.0]}}]}, 'pretension.value', 'push'),
     ({'timeline': [{'at': 1.0, 'trajectory': {'goal': [0.2, 0.1], 'duration': 1.0}}]},
      'timeline[0].trajectory', 'needs 1'),
@@ -81,3 +91,53 @@ def test_cli_list_names_the_study():
                           capture_output=True, text=True, cwd=REPO, check=True)
     for name in STUDY:
         assert name in proc.stdout
+
+
+def test_floats_follow_yaml_1_2(tmp_path):
+    """1e-4, 1E-4, 6e0 and 0.05e1 are numbers (PyYAML alone reads them as strings)."""
+    text = (REPO / 'config' / 'scenarios' / 'antagonistic_ii.yaml').read_text()
+    for old, new in (('dt: 1.0e-4', 'dt: 1e-4'),
+                     ('control_period: 1.0e-4', 'control_period: 1E-4'),
+                     ('record_period: 1.0e-3', 'record_period: 1e-3'),
+                     ('duration: 6.0', 'duration: 6e0'),
+                     ('force_sample_time: 1.9', 'force_sample_time: 0.19e1')):
+        assert old in text
+        text = text.replace(old, new)
+    plain = yaml.safe_load(text)
+    assert (plain['dt'], plain['duration']) == ('1e-4', '6e0')  # what PyYAML alone makes of it
+    path = tmp_path / 'exponents.yaml'
+    path.write_text(text)
+    scenario = load_scenario(str(path), {'analysis.settle_window': load_yaml('5e-1', 'v')})
+    assert (scenario.dt, scenario.control_period, scenario.record_period) == (1e-4, 1e-4, 1e-3)
+    assert scenario.duration == 6.0 and scenario.analysis.settle_window == 0.5
+    assert scenario.analysis.force_sample_time == 1.9
+
+
+@pytest.mark.parametrize('name', STUDY)
+def test_shipped_scenarios_load_as_plain_pyyaml_reads_them(name):
+    """The hvsa loader changes nothing for the shipped files (the study's numbers stay)."""
+    path = shipped_scenarios()[name]
+    assert load_yaml(path.read_text(), name) == yaml.safe_load(path.read_text())
+    assert load_scenario(name) == scenario_from_mapping(yaml.safe_load(path.read_text()))
+
+
+def test_other_scalars_keep_the_pyyaml_meaning():
+    text = ('{a: 12, b: 0x1f, c: 1_000, d: yes, e: off, f: ~, g: 1.5, h: .inf, i: 2001-12-14, '
+            "j: '1e-4', k: 08, l: 1.2.3, m: -.5}")
+    assert load_yaml(text, 'text') == yaml.safe_load(text)
+    merged = 'base: &b {x: 1, y: 2}\nuse: {<<: *b, y: 3}\n'
+    assert load_yaml(merged, 'text') == yaml.safe_load(merged) == {
+        'base': {'x': 1, 'y': 2}, 'use': {'x': 1, 'y': 3}}
+
+
+@pytest.mark.parametrize('text, problem', [
+    ('a: &x [1, *x]', 'recursive'),
+    ('a: 1\nb: 2\na: 3', "found key 'a' a second time (first on line 1)"),
+    ('a: ' + '[' * 40 + ']' * 40, 'nesting deeper than 32'),
+    ('a: ' + '1' * 500, 'integer of 500 digits'),
+    ('a: b\x00', 'U+0000'),
+])
+def test_the_loader_refuses_what_plain_pyyaml_would_let_through(text, problem):
+    with pytest.raises(ConfigError, match=re.escape(problem)) as info:
+        load_yaml(text, 'source.yaml')
+    assert info.value.key == 'source.yaml'
