@@ -198,10 +198,22 @@ def _vector(argument: str, values: Sequence[float | str], names: Sequence[str], 
     return tuple(_magnitude(argument, v, unit) for v in values)
 
 
-def _ends_in_time(argument: str, start_ns: int, end_ns: int, max_time: float) -> None:
-    if seconds(start_ns + end_ns) > max_time:
-        raise BadArgument(argument, f'the move would end at t = {(start_ns + end_ns) / 1e9:g} '
-                          f's, after --max-time {max_time:g} s')
+def _check_timing(argument: str, start_ns: int, times_ns: Sequence[int],
+                  max_time: float) -> None:
+    """The move must end by ``max_time``, and each segment must end after it starts in the
+    controller's floating-point seconds (a 1 ns move at t = 2e9 s would not)."""
+    if seconds(start_ns + times_ns[-1]) > max_time:
+        raise BadArgument(argument, f'the move would end at t = '
+                          f'{(start_ns + times_ns[-1]) / 1e9:g} s, after --max-time '
+                          f'{max_time:g} s')
+    start = seconds(start_ns)
+    previous = start
+    for time_ns in times_ns:
+        end = start + seconds(time_ns)
+        if not end > previous:
+            raise BadArgument(argument, f'a segment of {seconds(time_ns):g} s is too short to '
+                              f'be told apart from its start at t = {previous:g} s')
+        previous = end
 
 
 def goal_trajectory(to: Sequence[float | str], duration: float | str, start: float | str,
@@ -216,7 +228,7 @@ def goal_trajectory(to: Sequence[float | str], duration: float | str, start: flo
     positions = _vector('--to', to, joint_names, 'joint', 'rad')
     time_ns = time_argument('--duration', duration, max_time, positive=True)
     start_ns = time_argument('--start', start, max_time)
-    _ends_in_time('--duration', start_ns, time_ns, max_time)
+    _check_timing('--duration', start_ns, [time_ns], max_time)
     return TrajectoryCommand(tuple(joint_names), (TrajectoryPoint(time_ns, positions),),
                              start_ns)
 
@@ -253,7 +265,7 @@ def waypoint_trajectory(tokens: Sequence[str], start: float | str,
         points.append(TrajectoryPoint(time_ns, positions))
     if not points:
         raise BadArgument('--waypoints', f'give at least one point, as {form}')
-    _ends_in_time('--waypoints', start_ns, points[-1].time_ns, max_time)
+    _check_timing('--waypoints', start_ns, [p.time_ns for p in points], max_time)
     return TrajectoryCommand(tuple(joint_names), tuple(points), start_ns)
 
 

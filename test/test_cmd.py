@@ -26,8 +26,9 @@ from hvsa_control.clock import split
 from hvsa_control.cmd_cli import parse_request, stamp_ns_from_cdr, torque_message
 from hvsa_control.cmd_cli import trajectory_message
 from hvsa_control.cmd_plan import BadArgument, CONTROLLER_NODE, ParameterSetting, play_plan
-from hvsa_control.cmd_plan import PRETENSION_RAMP, PretensionCommand, SIM_NODE
-from hvsa_control.cmd_plan import TORQUE_TIME_CONSTANT, TorqueCommand, TrajectoryCommand
+from hvsa_control.cmd_plan import PRETENSION_RAMP, PRETENSION_RAMP_RANGE, PretensionCommand
+from hvsa_control.cmd_plan import SIM_NODE, TORQUE_TIME_CONSTANT, TORQUE_TIME_CONSTANT_RANGE
+from hvsa_control.cmd_plan import TorqueCommand, TrajectoryCommand
 from hvsa_control.ros_io import joint_state, SETPOINT, STREAM
 from hvsa_sim.scenario import load_scenario
 from ros_helpers import claim_domain_id, ros_env, ros_process, RosTestContext
@@ -334,6 +335,17 @@ class Probe:
             assert count == 1, (f'{count} nodes named {name} on ROS_DOMAIN_ID '
                                 f'{self.ros.domain_id}: another process uses this domain')
 
+    def float_range(self, node: str, name: str) -> tuple[float, float]:
+        """(from, to) of the floating-point range ``node`` declares for parameter ``name``."""
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, node)
+        assert client.wait_for_services(timeout_sec=10.0), f'{node} has no parameter services'
+        future = client.describe_parameters([name])
+        self.ros.spin_until(future.done, timeout=10, what=f'{node} {name} descriptor')
+        (limits,) = future.result().descriptors[0].floating_point_range
+        return (limits.from_value, limits.to_value)
+
     def parameter(self, node: str, name: str) -> Any:
         from rclpy.parameter import parameter_value_to_python
         from rclpy.parameter_client import AsyncParameterClient
@@ -368,12 +380,16 @@ def test_one_shot_commands_reach_the_controller(ros_context: RosTestContext,
         assert f'sent {NS}/pretension' in done.stdout
         proc.wait_for_log(re.escape(f'pretension to [{w_n}] N m over 0.25 s'))
 
-        # A ramp the node refuses (its range ends at 600 s): exit 1 with its reason, no message.
+        # hvsa_cmd knows the ranges the node declares, and refuses a ramp beyond them itself
+        # (exit 2, nothing set or sent) instead of having the node refuse it.
+        assert probe.float_range(controller, PRETENSION_RAMP) == PRETENSION_RAMP_RANGE
+        assert probe.float_range(controller, TORQUE_TIME_CONSTANT) == TORQUE_TIME_CONSTANT_RANGE
+        sent = probe.count()
         refused = run_cmd(env, 'pretension', '5', '--ramp', '1000', *also)
-        assert refused.returncode == 1, refused.stderr
-        assert f'{controller} refused pretension_ramp_time = 1000.0' in refused.stderr
-        assert 'range' in refused.stderr  # the node's reason
+        assert refused.returncode == 2, refused.stderr
+        assert '--ramp: must be <= 600 s' in refused.stderr
         assert probe.parameter(controller, PRETENSION_RAMP) == 0.25
+        assert probe.count() == sent
 
         moved = run_cmd(env, 'trajectory', '--to', '0.2', '--duration', '0.5', '--start', '2',
                         *also)
