@@ -1,7 +1,14 @@
 """``hvsa_scenario``: list, check and run scenario files offline, writing a rosbag2 bag.
 
+Files and ``--set`` values are read with :mod:`hvsa_control.yamlio` (YAML 1.2 floats, no
+recursive aliases, UTF-8 text only) and validated by :mod:`hvsa_sim.scenario`. Before a run
+starts, ``check`` and ``run`` estimate the memory the run needs (duration x record rate, see
+:func:`hvsa_sim.runner.estimate_run`) and ``run`` the size of the bag: a run that does not fit
+the available memory, or a ``--bag`` that exists, cannot be created or whose file system lacks
+the space, is refused.
+
 Exit codes: 0 done, 1 the run stopped on a fault (the bag up to the fault is written),
-2 refused input (nothing is written).
+2 refused input (nothing is written, nothing is simulated), 130 interrupted (no bag).
 """
 
 from __future__ import annotations
