@@ -10,9 +10,11 @@ every equilibrium, where then ``tau_ext = K_q (q - q_d)`` exactly: the link-side
 K_q in every configuration (unlike eq. 20 of the PD).
 
 q_bar by Remark 1: the fixed-point iteration ``q <- T(q) = theta - K^-1 l(q)`` (eq. 31),
-started from the previous cycle's q_bar (footnote 10; theta on the first call), stopped when
-an update moves no joint by more than ``tolerance`` or after ``max_iterations``; the count and
-the last update size are diagnostics. T is a contraction when (eq. 33)
+started from the previous cycles' q_bar (footnote 10: the last value, here moved on by the last
+change, which saves iterations while the arm moves; theta on the first call), stopped when the
+2-norm of an update is at most ``tolerance`` or after ``max_iterations``; the count and the
+largest joint's last update are diagnostics. The start only changes how many iterations are
+needed, not the fixed point. T is a contraction when (eq. 33)
 
     ||dl/dq|| <= alpha < 1 / ||K^-1|| = min_i k_i,   and  ||dl/dq|| <= ||K_q|| + ||dg/dq||.
 
@@ -66,7 +68,7 @@ class JointImpedanceGains(RobotGains):
         b_theta: shaped motor inertia per joint (< B), kg m^2; None: no torque feedback.
         d_s: torque-derivative gain per joint, N m s / rad; None: D (eq. 6).
         max_iterations: cap on the fixed-point iterations per cycle.
-        tolerance: stop when no joint of q_bar moves by more than this, rad.
+        tolerance: stop when an update of q_bar is at most this long (2-norm), rad.
         hessian_samples: configurations sampled for the bound of ||dg/dq||.
     """
 
@@ -156,6 +158,7 @@ class JointImpedance:
         self._k = self.transmission.stiffness
         self._inv_k = 1.0 / self._k
         self._q_bar: FloatArray | None = None
+        self._q_bar_before: FloatArray | None = None
         self._names = tuple(per_joint_names('e', robot) + per_joint_names('q_bar', robot)
                             + per_joint_names('tau', robot) + list(PASSIVITY_NAMES)
                             + ['qbar_iterations', 'qbar_residual'])
@@ -167,6 +170,7 @@ class JointImpedance:
     def reset(self) -> None:
         """Forget the warm start (the next q_bar iteration starts from theta)."""
         self._q_bar = None
+        self._q_bar_before = None
 
     def potential_gradient(self, q: FloatArray, q_des: FloatArray) -> FloatArray:
         """l(q) = -K_q (q - q_d) + g(q), eq. (37), N m."""
@@ -176,27 +180,44 @@ class JointImpedance:
               start: FloatArray | None = None) -> tuple[FloatArray, int, float]:
         """q_bar(theta) by the iteration of Remark 1.
 
+        Args:
+            theta: motor positions, rad.
+            q_des: desired link position, rad.
+            start: first iterate (default theta, footnote 10).
+
         Returns:
-            (q_bar in rad, iterations done, size of the last update in rad).
+            (q_bar in rad, iterations done, largest joint's last update in rad).
         """
         q = theta.copy() if start is None else start.copy()
         gravity, data, k_q, inv_k = self.robot.links.gravity, self.data, self.k_q, self._inv_k
-        residual = np.inf
+        # Stop on the squared 2-norm of the update (cheaper per iteration than a max, and a
+        # bound of the largest joint's update, which is reported once at the end).
+        limit = self.gains.tolerance ** 2
+        step = q
         count = 0
         for count in range(1, self.gains.max_iterations + 1):
             q_next = theta - inv_k * (gravity(data, q) - k_q @ (q - q_des))
-            residual = float(np.max(np.abs(q_next - q)))
+            step = q_next - q
             q = q_next
-            if residual <= self.gains.tolerance:
+            if step @ step <= limit:
                 break
-        return q, count, residual
+        return q, count, float(np.abs(step).max())
+
+    def _start(self, theta: FloatArray) -> FloatArray | None:
+        """Warm start: q_bar of the last cycle moved by the last change (footnote 10 uses the
+        last value; the linear prediction saves iterations while the arm moves)."""
+        if self._q_bar is None:
+            return None
+        if self._q_bar_before is None:
+            return self._q_bar
+        return 2.0 * self._q_bar - self._q_bar_before
 
     def compute(self, t: float, state: MeasuredState, reference: Reference,
                 diagnostics: bool = True) -> Command:
         check_reference(reference, self.robot.n, self.name)
         q_des = reference.q[0]
-        q_bar, count, residual = self.q_bar(state.theta, q_des, self._q_bar)
-        self._q_bar = q_bar
+        q_bar, count, residual = self.q_bar(state.theta, q_des, self._start(state.theta))
+        self._q_bar_before, self._q_bar = self._q_bar, q_bar
         links, data = self.robot.links, self.data
         g_bar = links.gravity(data, q_bar)
         l_bar = g_bar - self.k_q @ (q_bar - q_des)
