@@ -23,7 +23,6 @@ Usage: ``python benchmarks/bench_fj.py [--calls 5000] [--duration 10] [--repeats
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 from typing import Any, Callable
 
@@ -166,18 +165,21 @@ def mjcf_of(robot: FlexibleJointRobot, dt: float) -> str:
 """
 
 
-def mujoco_section(robot: FlexibleJointRobot, plant: FlexibleJointPlant, x: np.ndarray,
-                   u: np.ndarray, steps: int, repeats: int, ours_us: float) -> None:
+def mujoco_stepper(robot: FlexibleJointRobot, plant: FlexibleJointPlant, x: np.ndarray,
+                   u: np.ndarray) -> Callable[[int], None] | None:
+    """``steps -> None`` running MuJoCo's RK4 from state x with u held, or None without MuJoCo.
+
+    Checks first that MuJoCo's accelerations are the plant's at random states.
+    """
     try:
         import mujoco
     except ImportError:
         print('  MuJoCo: not installed (pip install mujoco) - comparison skipped')
-        return
+        return None
     n = robot.n
     model = mujoco.MjModel.from_xml_string(mjcf_of(robot, DT))
     data = mujoco.MjData(model)
     assert model.nq == 2 * n and model.nu == n
-    # Same accelerations at random states (equivalence check before timing).
     rng = np.random.default_rng(0)
     worst = 0.0
     for _ in range(20):
@@ -195,25 +197,16 @@ def mujoco_section(robot: FlexibleJointRobot, plant: FlexibleJointPlant, x: np.n
         worst = max(worst, float(np.abs(theirs - mine).max() / np.abs(mine).max()))
     print(f'  MuJoCo {mujoco.__version__}: same accelerations as the plant to {worst:.1e} '
           'relative (20 random states)')
-    data.qpos[:n], data.qpos[n:] = x[:n], x[2 * n:3 * n]
-    data.qvel[:n], data.qvel[n:] = x[n:2 * n], x[3 * n:]
-    data.ctrl[:] = u
     mj_step = mujoco.mj_step
-    walls = []
-    for _ in range(repeats):
-        start = time.perf_counter()
+
+    def run(steps: int) -> None:
+        data.qpos[:n], data.qpos[n:] = x[:n], x[2 * n:3 * n]
+        data.qvel[:n], data.qvel[n:] = x[n:2 * n], x[3 * n:]
+        data.ctrl[:] = u
         for _ in range(steps):
             mj_step(model, data)
-        walls.append((time.perf_counter() - start) / steps * 1e6)
-    theirs_us = statistics.median(walls)
-    print(f'  MuJoCo RK4 step (mj_step)        {theirs_us:7.1f} us   plant / MuJoCo = '
-          f'{ours_us / theirs_us:4.2f}x (target <= 2)')
-    start = time.perf_counter()
-    for _ in range(int(round(10.0 / DT))):
-        mj_step(model, data)
-    wall = time.perf_counter() - start
-    print(f'  MuJoCo alone, 10 s at dt = {DT} s: wall {wall:.2f} s, real-time factor '
-          f'{10.0 / wall:.1f} (no controller)')
+
+    return run
 
 
 def main() -> None:
@@ -250,22 +243,41 @@ def main() -> None:
 
     u = controllers['fj_state_feedback'].compute(t_mid, state, ref, diagnostics=False).u
     f = plant.dynamics(u)
-    steps = 10000
-    walls = []
-    for _ in range(args.repeats):
-        start = time.perf_counter()
+    stepper = mujoco_stepper(robot, plant, x, u)
+    block = 2000
+
+    def ours() -> None:
         xs = x
-        for k in range(steps):
+        for k in range(block):
             xs = rk4_step(f, k * DT, xs, DT)
-        walls.append((time.perf_counter() - start) / steps * 1e6)
-    ours_us = statistics.median(walls)
+
+    # Interleaved blocks, best of each: both see the same machine load.
+    ours_walls, theirs_walls = [], []
+    for _ in range(5 * args.repeats):
+        start = time.perf_counter()
+        ours()
+        ours_walls.append((time.perf_counter() - start) / block * 1e6)
+        if stepper is not None:
+            start = time.perf_counter()
+            stepper(block)
+            theirs_walls.append((time.perf_counter() - start) / block * 1e6)
+    ours_us = min(ours_walls)
     rhs = time_calls(lambda: f(0.0, x), 5000)[0]
     aba = time_calls(lambda: robot.links.forward_dynamics(plant.data, x[:n], x[n:2 * n],
                                                           np.zeros(n)), 5000)[0]
-    print(f'plant RK4 step (dt = {DT} s, {2 * (n + n)} states):')
+    print(f'plant RK4 step (dt = {DT} s, {2 * (n + n)} states; best of {len(ours_walls)} '
+          f'interleaved blocks of {block} steps):')
     print(f'  hvsa FlexibleJointPlant + rk4_step {ours_us:7.1f} us   (right-hand side '
-          f'{rhs:.1f} us, of which ABA {aba:.1f} us; 4 per step)')
-    mujoco_section(robot, plant, x, u, steps, args.repeats, ours_us)
+          f'{rhs:.1f} us median, of which ABA {aba:.1f} us; 4 per step)')
+    if stepper is not None:
+        theirs_us = min(theirs_walls)
+        print(f'  MuJoCo RK4 step (mj_step)          {theirs_us:7.1f} us   plant / MuJoCo = '
+              f'{ours_us / theirs_us:4.2f}x (target <= 2)')
+        start = time.perf_counter()
+        stepper(int(round(10.0 / DT)))
+        wall = time.perf_counter() - start
+        print(f'  MuJoCo alone, 10 s at dt = {DT} s: wall {wall:.2f} s, real-time factor '
+              f'{10.0 / wall:.1f} (no controller)')
 
     print(f'closed loop: {args.duration:g} s at {1 / CONTROL_PERIOD:g} Hz control, '
           f'{1 / DT:g} Hz RK4, C4 moves HOME -> GOAL -> HOME')

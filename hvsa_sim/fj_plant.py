@@ -121,6 +121,14 @@ class FlexibleJointPlant:
                 cached_t, cached_tau = t, np.asarray(tau_ext(t), dtype=float)
             return cached_tau
 
+        if w is not None and tau_ext is None:
+            def f_free(t: float, x: FloatArray) -> FloatArray:
+                # No external torque: one Python call and one addition fewer per stage.
+                out = a @ x + u_term
+                out[n:2 * n] = forward(data, x[:n], x[n:2 * n], w @ x)
+                return out
+
+            return f_free
         if w is not None:
             def f_linear(t: float, x: FloatArray) -> FloatArray:
                 out = a @ x + u_term
