@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from hvsa_control.antagonistic import AntagonisticJointModel
-from hvsa_control.errors import ConfigError, InputError
+from hvsa_control.errors import ConfigError, InputError, LawDomainError
 from hvsa_control.laws.base import law_entry
 from hvsa_control.laws.fj_common import (feedback_from_shaping, FeedbackGains, joint_matrix,
                                          shaping_from_feedback, ShapingGains,
@@ -541,6 +541,26 @@ def test_reference_of_the_wrong_size_is_refused(law: str, panda: FlexibleJointRo
     state = FlexibleJointPlant(panda).unpack(np.zeros(28))
     with pytest.raises(InputError, match=r'shape \(5, 7\)'):
         controller.compute(0.0, state, constant_reference(np.zeros(6)))
+
+
+@pytest.mark.parametrize('law', LAWS)
+def test_a_non_finite_state_or_reference_never_becomes_a_command(
+        law: str, panda: FlexibleJointRobot) -> None:
+    """NaN in gives LawDomainError, not a command, and leaves no trace in the law's state."""
+    controller = build(law, panda)
+    fresh = build(law, panda)
+    q = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.6, 0.7])
+    plant = FlexibleJointPlant(panda)
+    good = plant.unpack(np.concatenate((q, np.zeros(7), q + 1e-3, np.zeros(7))))
+    ref = constant_reference(q)
+    bad_state = plant.unpack(np.concatenate((q, np.zeros(7), np.full(7, np.nan), np.zeros(7))))
+    with pytest.raises(LawDomainError, match='non-finite'):
+        controller.compute(0.0, bad_state, ref)
+    bad_ref = constant_reference(np.full(7, np.nan))
+    with pytest.raises(LawDomainError, match='non-finite'):
+        controller.compute(0.0, good, bad_ref)
+    np.testing.assert_allclose(controller.compute(0.0, good, ref).u,
+                               fresh.compute(0.0, good, ref).u, rtol=1e-9, atol=1e-9)
 
 
 def test_gain_matrices_must_be_symmetric_positive_definite(panda: FlexibleJointRobot) -> None:

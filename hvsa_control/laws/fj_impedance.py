@@ -217,13 +217,14 @@ class JointImpedance:
         check_reference(reference, self.robot.n, self.name)
         q_des = reference.q[0]
         q_bar, count, residual = self.q_bar(state.theta, q_des, self._start(state.theta))
-        self._q_bar_before, self._q_bar = self._q_bar, q_bar
         links, data = self.robot.links, self.data
         g_bar = links.gravity(data, q_bar)
         l_bar = g_bar - self.k_q @ (q_bar - q_des)
         u = l_bar - self.d_theta @ state.theta_d
         tau_m = ensure_finite(self.loop.motor_torque(u, state.q, state.qd, state.theta,
                                                      state.theta_d), self.name)
+        # Only a command that passed becomes the next warm start (a NaN must not linger).
+        self._q_bar_before, self._q_bar = self._q_bar, q_bar
         if not diagnostics:
             return Command(tau_m, None)
         x = state.theta - state.q

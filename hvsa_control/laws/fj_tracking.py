@@ -38,6 +38,7 @@ import math
 
 import numpy as np
 
+from hvsa_control.errors import LawDomainError
 from hvsa_control.laws.base import Command, ensure_finite, MeasuredState, register_law
 from hvsa_control.laws.fj_common import (check_dissipation, check_reference, external_power,
                                          PASSIVITY_NAMES, per_joint_names, regulation_storage,
@@ -127,6 +128,10 @@ class TrackingFeedForward:
         """theta_des, theta_des', theta_des'' at t (advances the filter), rad, rad/s, rad/s^2."""
         q = reference.q
         tau, tau_d = self._tau_ad(q)
+        if not (np.isfinite(tau).all() and np.isfinite(tau_d).all()):
+            # Checked before the filter moves on, so that one bad reference does not linger.
+            raise LawDomainError(f'law {self.name!r}: the desired motion gives a non-finite '
+                                 f'tau_ad {tau.tolist()}; the reference must be finite')
         k, d, damped = self._k, self._d_safe, self._damped
         if self._y is None or t < self._t_prev:
             y = (tau - self._time_constant * tau_d) / k
