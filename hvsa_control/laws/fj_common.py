@@ -50,7 +50,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 import math
-from typing import Any, ClassVar, Mapping, Sequence
+from typing import Any, Callable, ClassVar, Mapping, Sequence
 
 import numpy as np
 
@@ -496,3 +496,38 @@ def regulation_storage(robot: FlexibleJointRobot, data: Any, k_theta: FloatArray
                  - float(grad_theta @ e) - float(grad_q @ (q - q_des)))
     kinetic = links.kinetic_energy(data, q, qd) + 0.5 * float(theta_d @ (b_theta * theta_d))
     return kinetic + potential
+
+
+def static_link_position(theta: FloatArray, inv_k: FloatArray,
+                         potential_gradient: Callable[[FloatArray], FloatArray],
+                         start: FloatArray | None, tolerance: float,
+                         max_iterations: int) -> tuple[FloatArray, int, float]:
+    """q_bar = h^-1(theta) for h(q) = q + K^-1 l(q), by Remark 1's iteration (eq. 31).
+
+    ``q <- theta - K^-1 l(q)`` converges for every start when it is a contraction (eq. 33).
+    The joint impedance law passes l of eq. (37); a Cartesian one passes eq. (26)'s.
+
+    Args:
+        theta: motor positions, rad.
+        inv_k: K^-1 per joint, rad / (N m).
+        potential_gradient: l(q), N m.
+        start: first iterate (None: theta, footnote 10).
+        tolerance: stop when the 2-norm of an update is at most this, rad.
+        max_iterations: cap.
+
+    Returns:
+        (q_bar in rad, iterations done, largest joint's last update in rad).
+    """
+    q = theta.copy() if start is None else start.copy()
+    # Stop on the squared 2-norm of the update (cheaper per iteration than a max, and a bound
+    # of the largest joint's update, which is reported once at the end).
+    limit = tolerance * tolerance
+    step = q
+    count = 0
+    for count in range(1, max_iterations + 1):
+        q_next = theta - inv_k * potential_gradient(q)
+        step = q_next - q
+        q = q_next
+        if step @ step <= limit:
+            break
+    return q, count, float(np.abs(step).max())

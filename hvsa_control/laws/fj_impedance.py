@@ -47,7 +47,8 @@ from hvsa_control.laws.base import Command, ensure_finite, MeasuredState, regist
 from hvsa_control.laws.fj_common import (check_dissipation, check_reference, external_power,
                                          gain, joint_matrix, joint_vector, PASSIVITY_NAMES,
                                          per_joint_names, require_linear_elastic, RobotGains,
-                                         shaped_dissipation, shaped_inertia, stack, TorqueLoop)
+                                         shaped_dissipation, shaped_inertia, stack,
+                                         static_link_position, TorqueLoop)
 from hvsa_control.model.bounds import gravity_hessian_bound, GravityHessianBound
 from hvsa_control.model.robot import FlexibleJointRobot
 from hvsa_control.trajectories import Reference
@@ -188,20 +189,13 @@ class JointImpedance:
         Returns:
             (q_bar in rad, iterations done, largest joint's last update in rad).
         """
-        q = theta.copy() if start is None else start.copy()
-        gravity, data, k_q, inv_k = self.robot.links.gravity, self.data, self.k_q, self._inv_k
-        # Stop on the squared 2-norm of the update (cheaper per iteration than a max, and a
-        # bound of the largest joint's update, which is reported once at the end).
-        limit = self.gains.tolerance ** 2
-        step = q
-        count = 0
-        for count in range(1, self.gains.max_iterations + 1):
-            q_next = theta - inv_k * (gravity(data, q) - k_q @ (q - q_des))
-            step = q_next - q
-            q = q_next
-            if step @ step <= limit:
-                break
-        return q, count, float(np.abs(step).max())
+        gravity, data, k_q = self.robot.links.gravity, self.data, self.k_q
+
+        def potential_gradient(q: FloatArray) -> FloatArray:
+            return gravity(data, q) - k_q @ (q - q_des)
+
+        return static_link_position(theta, self._inv_k, potential_gradient, start,
+                                    self.gains.tolerance, self.gains.max_iterations)
 
     def _start(self, theta: FloatArray) -> FloatArray | None:
         """Warm start: q_bar of the last cycle moved by the last change (footnote 10 uses the
