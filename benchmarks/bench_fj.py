@@ -3,7 +3,8 @@
 Prints, in one run (the machines are shared and noisy; compare numbers of one run only):
 
 * per-cycle compute of each paper-003 law: median and p99 in microseconds (target: median
-  < 100 us), on the control path (no diagnostics) and with diagnostics;
+  < 100 us), at one mid-motion state on the control path (no diagnostics) and with
+  diagnostics, and over every cycle of the closed-loop runs below;
 * one RK4 step of the plant (hvsa_sim.fj_plant) and one RK4 step of MuJoCo for an equivalent
   model (target: within 2x), after checking that both give the same accelerations;
 * the real-time factor of 10 s simulated at 1 kHz control and 10 kHz integration (target >= 2),
@@ -23,6 +24,7 @@ Usage: ``python benchmarks/bench_fj.py [--calls 5000] [--duration 10] [--repeats
 from __future__ import annotations
 
 import argparse
+import itertools
 import time
 from typing import Any, Callable
 
@@ -88,6 +90,26 @@ def time_calls(call: Callable[[], Any], calls: int) -> tuple[float, float]:
         call()
         samples.append(clock() - start)
     return percentiles_us(samples)
+
+
+class TimedLaw:
+    """A law that records how long each compute call took (ns)."""
+
+    def __init__(self, law: Any) -> None:
+        self.law = law
+        self.name = law.name
+        self.samples: list[int] = []
+
+    @property
+    def diagnostic_names(self) -> tuple[str, ...]:
+        return self.law.diagnostic_names
+
+    def compute(self, t: float, state: Any, reference: Reference,
+                diagnostics: bool = True) -> Any:
+        start = time.perf_counter_ns()
+        command = self.law.compute(t, state, reference, diagnostics)
+        self.samples.append(time.perf_counter_ns() - start)
+        return command
 
 
 # -- MuJoCo equivalent --------------------------------------------------------------------------
@@ -228,11 +250,14 @@ def main() -> None:
     x = plant.pack(q, ref.q[1], theta, ref.q[1])
     state = plant.unpack(x)
 
-    print(f'panda_fj: {n} joints; per-cycle law compute over {args.calls} calls (us)')
+    print(f'panda_fj: {n} joints; law compute at one mid-motion state, {args.calls} calls (us)')
     controllers = laws(robot)
     for name, law in controllers.items():
-        fast = time_calls(lambda: law.compute(t_mid, state, ref, diagnostics=False), args.calls)
-        full = time_calls(lambda: law.compute(t_mid, state, ref), args.calls)
+        ticks = itertools.count()  # time moves on by one control period per call
+        fast = time_calls(lambda: law.compute(t_mid + CONTROL_PERIOD * next(ticks), state, ref,
+                                              diagnostics=False), args.calls)
+        full = time_calls(lambda: law.compute(t_mid + CONTROL_PERIOD * next(ticks), state,
+                                              ref), args.calls)
         extra = ''
         if name == 'fj_impedance':
             values = law.compute(t_mid, state, ref).diagnostics
@@ -253,7 +278,7 @@ def main() -> None:
 
     # Interleaved blocks, best of each: both see the same machine load.
     ours_walls, theirs_walls = [], []
-    for _ in range(5 * args.repeats):
+    for _ in range(10 * args.repeats):
         start = time.perf_counter()
         ours()
         ours_walls.append((time.perf_counter() - start) / block * 1e6)
@@ -284,22 +309,25 @@ def main() -> None:
     x0 = plant.pack(HOME, np.zeros(n), HOME + robot.links.gravity(
         robot.create_data(), HOME) / t.stiffness, np.zeros(n))
     for name, law in controllers.items():
-        walls = []
+        walls, cycle_times = [], []
         for _ in range(args.repeats):
             if hasattr(law, 'reset'):
                 law.reset()
+            timed = TimedLaw(law)
             start = time.perf_counter()
-            log = run_closed_loop(plant, law, reference, x0, args.duration, DT, CONTROL_PERIOD,
-                                  record=False)
+            log = run_closed_loop(plant, timed, reference, x0, args.duration, DT,
+                                  CONTROL_PERIOD, record=False)
             walls.append(time.perf_counter() - start)
-        wall = min(walls)
+            cycle_times.append(timed.samples)
+        best = int(np.argmin(walls))
+        wall = walls[best]
+        median, p99 = percentiles_us(cycle_times[best])
+        share = sum(cycle_times[best]) * 1e-9 / wall
         error = float(np.abs(log.final[:n] - reference(args.duration).q[0]).max())
-        cycles = args.duration / CONTROL_PERIOD
-        law_share = cycles * time_calls(
-            lambda: law.compute(t_mid, state, ref, diagnostics=False), 500)[0] * 1e-6
         print(f'  {name:18s} wall {wall:6.2f} s  real-time factor {args.duration / wall:5.2f} '
-              f'(target >= 2; best of {", ".join(f"{w:.2f}" for w in walls)} s)  law '
-              f'~{100 * law_share / wall:3.0f} %, final error {error:.1e} rad')
+              f'(target >= 2; best of {", ".join(f"{w:.2f}" for w in walls)} s)')
+        print(f'  {"":18s} law per cycle in that run: median {median:5.1f} us, p99 {p99:6.1f} us, '
+              f'{100 * share:3.0f} % of the wall time; final error {error:.1e} rad')
 
 
 if __name__ == '__main__':

@@ -80,7 +80,7 @@ class JointImpedanceGains(RobotGains):
     d_s: Any = gain(None, 'joint_vector', 'N m s/rad', 'D_s of eq. 8; empty: D',
                     optional=True)
     max_iterations: int = gain(50, 'integer', '1', 'fixed-point iterations per cycle, cap')
-    tolerance: float = gain(1e-12, 'scalar', 'rad', 'fixed-point stopping threshold')
+    tolerance: float = gain(1e-10, 'scalar', 'rad', 'fixed-point stopping threshold')
     hessian_samples: int = gain(2048, 'integer', '1', 'samples of ||dg/dq|| for eq. 33')
 
 
