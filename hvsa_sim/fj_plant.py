@@ -70,6 +70,7 @@ class FlexibleJointPlant:
             self._w = w
         a[2 * n + m:, 2 * n + m:] -= np.diag(self._inv_b * robot.motors.friction)
         self._a = a
+        self._aw = np.vstack((a, self._w)) if self._w is not None else a
         self._zero_tau = np.zeros(n)
 
     @property
@@ -106,7 +107,7 @@ class FlexibleJointPlant:
         """
         n, m = self.n, self.m
         data, forward = self.data, self._forward
-        w, a = self._w, self._a
+        w = self._w
         u_term = np.zeros(self.state_size)
         u_term[2 * n + m:] = self._inv_b * np.asarray(u, dtype=float)
         zero = self._zero_tau
@@ -121,18 +122,24 @@ class FlexibleJointPlant:
                 cached_t, cached_tau = t, np.asarray(tau_ext(t), dtype=float)
             return cached_tau
 
-        if w is not None and tau_ext is None:
-            def f_free(t: float, x: FloatArray) -> FloatArray:
-                # No external torque: one Python call and one addition fewer per stage.
-                out = a @ x + u_term
-                out[n:2 * n] = forward(data, x[:n], x[n:2 * n], w @ x)
-                return out
-
-            return f_free
         if w is not None:
+            # One product gives the linear part of xdot and tau_J: y = [A; W] x.
+            aw = self._aw
+            size = self.state_size
+            if tau_ext is None:
+                def f_free(t: float, x: FloatArray) -> FloatArray:
+                    # No external torque: one Python call and one addition fewer per stage.
+                    y = aw @ x
+                    out = y[:size] + u_term
+                    out[n:2 * n] = forward(data, x[:n], x[n:2 * n], y[size:])
+                    return out
+
+                return f_free
+
             def f_linear(t: float, x: FloatArray) -> FloatArray:
-                out = a @ x + u_term
-                out[n:2 * n] = forward(data, x[:n], x[n:2 * n], w @ x + external(t))
+                y = aw @ x
+                out = y[:size] + u_term
+                out[n:2 * n] = forward(data, x[:n], x[n:2 * n], y[size:] + external(t))
                 return out
 
             return f_linear
