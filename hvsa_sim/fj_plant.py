@@ -8,8 +8,8 @@ State ``x = (q, qd, theta, theta_d)`` (n, n, m, m entries; rad, rad/s, rad, rad/
     theta_d' = B^-1 (u - tau_M - f_f theta_d)
 
 with ``(tau_J, tau_M)`` from the robot's transmission (see :mod:`hvsa_control.model.dynamics`).
-For a linear elastic transmission the spring and motor parts are linear in x and are computed
-with one precomputed matrix product each; only ABA depends on the configuration.
+For a linear elastic transmission the spring and motor parts are linear in x: one precomputed
+matrix product gives them and tau_J together; only ABA depends on the configuration.
 
 The plant owns one scratch ``pinocchio.Data``; make one plant per thread or per run.
 """
