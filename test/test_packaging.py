@@ -39,6 +39,7 @@ WRAPPER_MARKER = '# hvsa pip wrapper:'
 DATA_GLOBS = {
     'config/*.yaml': 'config',
     'config/scenarios/*.yaml': 'config/scenarios',
+    'config/robots/*.yaml': 'config/robots',
     'urdf/*': 'urdf',
     'launch/*.py': 'launch',
 }
