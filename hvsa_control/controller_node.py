@@ -31,7 +31,14 @@ law; ``gains.<name>`` hold the law's gains (scalar, diagonal or row-major matrix
 array) and may change at runtime, unless the new law would be invalid or would change the
 motor torque at the current state by more than ``max_gain_change_jump`` N m at once.
 
-Exit codes: 0 on shutdown, 2 when a parameter or the scenario is refused (nothing starts).
+A law fault (no command for a state) is logged at most once a second, with the count of the
+faults it stands for. The state readers keep only the newest state (``LATEST`` QoS).
+
+Stopping: SIGINT or SIGTERM, also twice and during a parameter call, end the node with exit 0
+(:func:`hvsa_control.ros_io.run_node`).
+
+Exit codes: 0 on shutdown, 2 when a parameter or the scenario is refused (nothing starts), or
+when ROS_SECURITY_ENABLE=true asks for security this install cannot give.
 """
 
 from __future__ import annotations
@@ -42,8 +49,6 @@ from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -56,9 +61,11 @@ from hvsa_control.clock import nanoseconds, seconds
 from hvsa_control.errors import ConfigError, HvsaError, InputError, LawDomainError
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import MeasuredState
+from hvsa_control.ratelimit import RateLimitedLog
 from hvsa_control.reference import Waypoint
-from hvsa_control.ros_io import CLOCK, declare, float_range, joint_state, make_executor
-from hvsa_control.ros_io import NameOrder, set_fifo_priority, SETPOINT, stamp_ns, STREAM
+from hvsa_control.ros_io import CLOCK, declare, float_range, joint_state, LATEST, NameOrder
+from hvsa_control.ros_io import run_node, set_fifo_priority, SETPOINT, spin_until_stopped
+from hvsa_control.ros_io import stamp_ns, STREAM
 
 
 def _gain_value(value: Any) -> Any:
@@ -144,6 +151,8 @@ class ControllerNode(Node):
         self.refused_states = 0
         self.saturated = 0
         self.faults = 0
+        # A law fault repeats every control period: one line per second with its count.
+        self.fault_log = RateLimitedLog(self.get_logger().error, 1.0)
         self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self.clock_started = not self.use_sim_time
 
@@ -151,10 +160,12 @@ class ControllerNode(Node):
         self.pub_reference = self.create_publisher(JointState, topics.REFERENCE, STREAM)
         self.pub_diag = self.create_publisher(JointState, topics.DIAGNOSTICS, STREAM)
         self.pub_refusals = self.create_publisher(String, topics.REFUSALS, SETPOINT)
+        # Newest state only: a controller that fell behind answers the state of now, not a
+        # backlog of old ones (which the simulator would count as stale anyway).
         self.create_subscription(JointState, topics.LINK_STATE, self._state_handler(
-            self.link_order, 0, topics.LINK_STATE), STREAM)
+            self.link_order, 0, topics.LINK_STATE), LATEST)
         self.create_subscription(JointState, topics.MOTOR_STATE, self._state_handler(
-            self.motor_order, 1, topics.MOTOR_STATE), STREAM)
+            self.motor_order, 1, topics.MOTOR_STATE), LATEST)
         self.create_subscription(JointTrajectory, topics.TRAJECTORY, self._on_trajectory,
                                  SETPOINT)
         self.create_subscription(Float64MultiArray, topics.PRETENSION, self._on_pretension,
@@ -325,7 +336,7 @@ class ControllerNode(Node):
             command, reference = self.controller.compute(t, state, record)
         except LawDomainError as exc:
             self.faults += 1
-            self.get_logger().error(f'no command at t = {t:.6f} s: {exc}')
+            self.fault_log(f'no command at t = {t:.6f} s: {exc}')
             return
         u = command.u
         if self.torque_limit > 0.0 and np.any(np.abs(u) > self.torque_limit):
@@ -354,25 +365,15 @@ def _entry(name: str) -> Any:
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = ControllerNode()
-        except HvsaError as exc:
-            print(f'hvsa_controller: error: {exc}', file=sys.stderr)
-            return 2
-        executor = make_executor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Run the controller until SIGINT or SIGTERM (exit 0); 2 for a refused configuration."""
+
+    def run(node: ControllerNode, executor: Any, stop: Any) -> int:
+        return spin_until_stopped(node, executor, stop, poll=node.fault_log.tick)
+
+    def finish(node: ControllerNode) -> None:
+        node.fault_log.flush()
+
+    return run_node('hvsa_controller', ControllerNode, args, run, finish)
 
 
 if __name__ == '__main__':

@@ -92,6 +92,7 @@ from rosbags.typesys.store import Typestore
 
 from hvsa_control import topics
 from hvsa_control.errors import ConfigError
+from hvsa_control.ros_io import security_available
 
 #: Default node name.
 NODE_NAME: Final = topics.RECORDER_NODE
@@ -535,6 +536,8 @@ def drain(executor: _Executor, recorder: Recorder) -> None:
 
 def main(args: list[str] | None = None) -> int:
     """Run the recorder until SIGINT or SIGTERM; return the process exit code."""
+    if not security_available(NODE_NAME):
+        return EXIT_CONFIG
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()

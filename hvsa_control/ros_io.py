@@ -10,12 +10,31 @@ QoS of the hvsa topics (documented in the README):
   ``hvsa_cmd`` waits until the subscribers are matched before it publishes.
 * ``/clock`` (``CLOCK``): reliable, keep-last 1; it matches the best-effort reader of rclpy's
   time source as well as reliable ones.
+* readers that only ever want the newest sample (``LATEST``: the controller's state readers,
+  the realtime simulator's command reader): reliable, volatile, keep-last 1. A reader that fell
+  behind then answers the newest state instead of working through a backlog of old ones; it
+  matches every ``STREAM`` writer.
+* ``sim/faults`` (``FAULTS``): reliable, transient local, keep-last 10, so a reader that
+  subscribes after a fault still gets it.
+
+Node entry (:func:`run_node`): SIGINT and SIGTERM only set a flag (:class:`StopSignal`; rclpy's
+own signal handlers are not installed), the spin loops check it and end, the node is destroyed
+and the context shut down, and the process exits 0. So a signal that arrives during a callback
+(a parameter service call, a control step) never raises inside it, and a second signal while
+stopping (Ctrl-C under ``ros2 launch`` reaches the process group and launch forwards another
+one) is ignored. With ``ROS_SECURITY_ENABLE=true`` every node refuses to start (exit 2) unless
+the DDS library has DDS Security (:func:`security_refusal`).
 """
 
 from __future__ import annotations
 
+import mmap
 import os
-from typing import Any, Sequence
+from pathlib import Path
+import signal
+import sys
+from types import FrameType
+from typing import Any, Callable, Mapping, Sequence, TypeVar
 
 from builtin_interfaces.msg import Time
 import numpy as np
@@ -35,6 +54,11 @@ SETPOINT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       durability=DurabilityPolicy.VOLATILE)
 CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+FAULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def stamp(ns: int) -> Time:
@@ -149,14 +173,187 @@ def declare(node: Any, name: str, default: Any, description: str, read_only: boo
         raise HvsaError(f'{name}: {exc}') from None
 
 
-def make_executor() -> Any:
+def make_executor(context: Any = None) -> Any:
     """rclpy's EventsExecutor (about 3x less CPU per message here), else the default one.
 
-    Spin it with ``spin_once`` in a loop: its ``spin()`` delivered no callbacks here.
+    Spin it with ``spin_once`` in a loop: its ``spin()`` delivered no callbacks here. Under
+    :class:`StopSignal` (no rclpy signal handlers) its ``spin_once`` returns at its timeout
+    when a signal arrives, and a service callback it runs is never interrupted.
     """
     try:
         from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
+        return EventsExecutor(context=context)
     except Exception:  # noqa: BLE001  (an rclpy build without it)
         from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
+
+
+# -- node entry --------------------------------------------------------------------------
+
+#: Exit code of a refused configuration (nothing started).
+EXIT_CONFIG = 2
+
+#: Longest wait of one spin of :func:`run_node`'s loop (s): how late a stop signal is seen.
+POLL_PERIOD = 0.1
+
+#: A string in a Fast DDS library built with DDS Security (its authentication plugin's name).
+SECURITY_PLUGIN = b'builtin.PKI-DH'
+
+
+class StopSignal:
+    """SIGINT/SIGTERM handler that only records the first request; the spin loops act on it.
+
+    A signal that was ignored when the process started (SIG_IGN, e.g. SIGINT of a shell's
+    background job) stays ignored, as Python itself does for SIGINT.
+    """
+
+    def __init__(self) -> None:
+        self.signal_name: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    @property
+    def requested(self) -> bool:
+        """Whether a stop signal arrived."""
+        return self.signal_name is not None
+
+    def install(self) -> None:
+        """Install the handler for SIGINT and SIGTERM (main thread only)."""
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(signum) is signal.SIG_IGN:
+                continue
+            self._previous[signum] = signal.signal(signum, self._handle)
+
+    def restore(self) -> None:
+        """Put the previous handlers back."""
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()
+
+    def _handle(self, signum: int, _frame: FrameType | None) -> None:
+        if self.signal_name is None:
+            self.signal_name = signal.Signals(signum).name
+
+
+def _library_dirs(environ: Mapping[str, str]) -> list[Path]:
+    dirs = [Path(sys.prefix) / 'lib']
+    for prefix in environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix:
+            dirs.append(Path(prefix) / 'lib')
+    dirs += [Path(d) for d in environ.get('LD_LIBRARY_PATH', '').split(os.pathsep) if d]
+    return list(dict.fromkeys(dirs))
+
+
+def _has_bytes(path: Path, needle: bytes) -> bool:
+    try:
+        with path.open('rb') as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
+            return data.find(needle) >= 0
+    except (OSError, ValueError):
+        return False
+
+
+def security_refusal(environ: Mapping[str, str] | None = None,
+                     library_dirs: Sequence[Path] | None = None) -> str | None:
+    """Why a node must not start with ROS_SECURITY_ENABLE=true here, or None.
+
+    rcl secures the graph (SROS2) only if the DDS library has DDS Security; the Fast DDS of the
+    PyPI ROS 2 wheels is built without it, and with the default ROS_SECURITY_STRATEGY
+    (Permissive) the nodes would then run unsecured without a word. So security requested and
+    no Fast DDS library (libfastdds / libfastrtps) with the security plugins found is refused.
+
+    Args:
+        environ: environment (default os.environ).
+        library_dirs: where to look for the Fast DDS library (default: lib/ of sys.prefix and
+            of each AMENT_PREFIX_PATH entry, and LD_LIBRARY_PATH).
+    """
+    environ = os.environ if environ is None else environ
+    if environ.get('ROS_SECURITY_ENABLE') != 'true':  # the value rcl acts on
+        return None
+    dirs = _library_dirs(environ) if library_dirs is None else list(library_dirs)
+    libraries = [path for d in dirs for pattern in ('libfastdds.so*', 'libfastrtps.so*')
+                 for path in sorted(d.glob(pattern)) if path.is_file()]
+    if any(_has_bytes(path, SECURITY_PLUGIN) for path in libraries):
+        return None
+    found = (f'the Fast DDS library of this install ({libraries[0]}) is built without DDS '
+             'Security' if libraries else 'no Fast DDS library with DDS Security was found in '
+             + ', '.join(str(d) for d in dirs))
+    return (f'ROS_SECURITY_ENABLE=true asks for SROS2, but {found}, so the graph cannot be '
+            'secured and the nodes would run unsecured; unset ROS_SECURITY_ENABLE, or use a '
+            'ROS 2 install whose Fast DDS has DDS Security (e.g. the ros-jazzy Debian packages)')
+
+
+def security_available(prog: str) -> bool:
+    """False, after saying why on stderr, when :func:`security_refusal` refuses the start."""
+    reason = security_refusal()
+    if reason is None:
+        return True
+    print(f'{prog}: error: {reason}', file=sys.stderr)
+    return False
+
+
+NodeT = TypeVar('NodeT')
+
+
+def spin_until_stopped(node: Any, executor: Any, stop: StopSignal,
+                       poll: Callable[[], object] | None = None) -> int:
+    """Spin until a stop signal or the context's shutdown; return 0."""
+    while not stop.requested and node.context.ok():
+        executor.spin_once(timeout_sec=POLL_PERIOD)
+        if poll is not None:
+            poll()
+    return 0
+
+
+def run_node(prog: str, build: Callable[[], NodeT], args: list[str] | None = None,
+             run: Callable[[NodeT, Any, StopSignal], int] | None = None,
+             finish: Callable[[NodeT], object] | None = None) -> int:
+    """The entry of an hvsa node process; returns its exit code.
+
+    Refuses ROS_SECURITY_ENABLE=true without DDS Security (2), installs :class:`StopSignal`,
+    initialises rclpy without its signal handlers, builds the node (an HvsaError: 2, nothing
+    started), spins it (``run``, default :func:`spin_until_stopped`; its return value is the
+    exit code), then calls ``finish``, destroys the node and shuts the context down, whatever
+    happened. ``run`` must end soon after ``stop.requested`` turns true. The flag handlers
+    stay installed until the process exits, so a signal that comes while it stops is ignored
+    as well.
+
+    Args:
+        prog: executable name for messages.
+        build: creates the node (after rclpy.init).
+        args: command line (rclpy.init's ``args``).
+        run: spins the node; gets the node, an executor holding it and the stop flag.
+        finish: called before the node is destroyed (statistics, last log lines).
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    if not security_available(prog):
+        return EXIT_CONFIG
+    stop = StopSignal()
+    stop.install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node: Any = None
+    executor: Any = None
+    code = 0
+    try:
+        try:
+            node = build()
+        except HvsaError as exc:
+            print(f'{prog}: error: {exc}', file=sys.stderr)
+            return EXIT_CONFIG
+        executor = make_executor(node.context)
+        executor.add_node(node)
+        code = (run or spin_until_stopped)(node, executor, stop)
+        if stop.requested:
+            node.get_logger().info(f'{stop.signal_name}: stopping')
+    except ExternalShutdownException:
+        code = 0
+    finally:
+        if node is not None:
+            if finish is not None:
+                finish(node)
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -28,6 +28,11 @@ DIAGNOSTICS: Final = 'controller/diagnostics'
 TRAJECTORY: Final = 'trajectory'
 #: Why the controller refused a setpoint, one std_msgs/String per refusal (for hvsa_cmd).
 REFUSALS: Final = 'controller/refusals'
+#: What stopped or braked the simulator (plant fault, communication reflex, its reset), one
+#: std_msgs/String each.
+SIM_FAULTS: Final = 'sim/faults'
+#: std_srvs/Trigger service of the simulator that releases a tripped communication reflex.
+SIM_RESET: Final = '~/reset'
 
 JOINT_STATE_TYPE: Final = 'sensor_msgs/msg/JointState'
 FLOAT_ARRAY_TYPE: Final = 'std_msgs/msg/Float64MultiArray'
@@ -46,6 +51,7 @@ MESSAGE_TYPES: Final[dict[str, str]] = {
     DIAGNOSTICS: JOINT_STATE_TYPE,
     TRAJECTORY: TRAJECTORY_TYPE,
     REFUSALS: STRING_TYPE,
+    SIM_FAULTS: STRING_TYPE,
 }
 
 

@@ -10,6 +10,17 @@ The antagonistic tendon joint of paper 000, eqs. (11)-(15), with the state stack
 
 Symbols as in :mod:`hvsa_control.antagonistic`. The plant takes its own
 :class:`~hvsa_control.antagonistic.AntagonisticJointModel`; the controller gets a separate one.
+
+The motor brake (:class:`Brake`, the simulator's safe state) replaces the commanded torque by a
+position hold of each motor at theta_b, with the tendon forces f_b of the moment it engaged as
+feed-forward:
+
+    u = f_b + K_b (theta_b - theta) - D_b theta_d
+
+It drives the motor velocities to zero and holds the motors near theta_b (within f/K_b of the
+force change); the link, held by the tendons, settles because its motion moves the motors
+against D_b. Default gains (:meth:`BrakeGains.for_model`): K_b = k_t gamma (the stiffness of a
+slack tendon) and D_b = 2 sqrt(K_b M_theta) (critical damping of the motor alone).
 """
 
 from __future__ import annotations
@@ -38,6 +49,55 @@ class PlantOutputs:
     elongation: FloatArray
     force: FloatArray
     link_torque: FloatArray
+
+
+@dataclass(frozen=True)
+class BrakeGains:
+    """Gains of the motor brake, one value per motor.
+
+    Attributes:
+        stiffness: K_b, N m / rad.
+        damping: D_b, N m s / rad.
+    """
+
+    stiffness: FloatArray
+    damping: FloatArray
+
+    @classmethod
+    def for_model(cls, model: AntagonisticJointModel, stiffness: float = 0.0,
+                  damping: float = 0.0) -> BrakeGains:
+        """Gains for a plant; 0 means the default of the module docstring.
+
+        Args:
+            model: the plant parameters.
+            stiffness: K_b for every motor, N m / rad (0: k_t gamma of each tendon).
+            damping: D_b for every motor, N m s / rad (0: 2 sqrt(K_b M_theta)).
+        """
+        k = (np.full(model.n_tendons, float(stiffness)) if stiffness > 0.0
+             else model.tendon_stiffness * model.tendon_gamma)
+        d = (np.full(model.n_tendons, float(damping)) if damping > 0.0
+             else 2.0 * np.sqrt(k * model.motor_inertia))
+        return cls(k, d)
+
+
+@dataclass(frozen=True)
+class Brake:
+    """The engaged brake: u = force + K_b (theta_hold - theta) - D_b theta_d (N m).
+
+    Attributes:
+        theta_hold: theta_b, motor positions it holds, rad.
+        force: f_b, the tendon forces when it engaged, N m.
+        gains: K_b and D_b.
+    """
+
+    theta_hold: FloatArray
+    force: FloatArray
+    gains: BrakeGains
+
+    def torque(self, theta: FloatArray, theta_d: FloatArray) -> FloatArray:
+        """Motor torques of the brake at motor position theta (rad), velocity theta_d (rad/s)."""
+        return (self.force + self.gains.stiffness * (self.theta_hold - theta)
+                - self.gains.damping * theta_d)
 
 
 class AntagonisticJointPlant:
@@ -135,6 +195,32 @@ class AntagonisticJointPlant:
             return x @ a_t + (k * np.expm1(gamma * (x @ c_t))) @ b_f_t + cached_input
 
         return f
+
+    def braked_dynamics(self, brake: Brake, tau_ext: Callable[[float], FloatArray]
+                        ) -> Callable[[float, FloatArray], FloatArray]:
+        """``f(t, x)`` with the motor torques of the brake, u = brake.torque(theta, theta_d).
+
+        The brake is linear in x, so it is folded into the linear part of the right-hand side.
+        """
+        n, m = self.n, self.m
+        size = self.state_size
+        feedback = np.zeros((m, size))  # u = u0 + feedback @ x
+        feedback[:, 2 * n:2 * n + m] = -np.diag(brake.gains.stiffness)
+        feedback[:, 2 * n + m:] = -np.diag(brake.gains.damping)
+        a_t = self._a_t + (self._b_u @ feedback).T
+        u_term = self._b_u @ (brake.force + brake.gains.stiffness * brake.theta_hold)
+        b_tau, b_f_t, c_t = self._b_tau, self._b_f_t, self._c_t
+        k, gamma = self._k, self._gamma
+
+        def f(t: float, x: FloatArray) -> FloatArray:
+            forces = k * np.expm1(gamma * (x @ c_t))
+            return x @ a_t + forces @ b_f_t + u_term + b_tau @ tau_ext(t)
+
+        return f
+
+    def elongation(self, x: FloatArray) -> FloatArray:
+        """Tendon elongations theta - P^T q at state x, rad."""
+        return x @ self._c_t
 
     def outputs(self, x: FloatArray) -> PlantOutputs:
         """Tendon elongations and forces and the link torque at state x."""

@@ -22,6 +22,7 @@ from hvsa_control import topics
 from hvsa_control.bagio import BagError, RunBagWriter
 from hvsa_control.errors import LawDomainError
 from hvsa_sim.scenario import Scenario
+from hvsa_sim.simulator import PlantFault
 
 FloatArray = np.ndarray
 Progress = Callable[[float], None]
@@ -81,10 +82,14 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunLog:
         progress: called with the fraction done, about every 5 %.
 
     Returns:
-        The log; if the law met a state it cannot handle, ``fault`` says so and the log ends
-        at the last good sample.
+        The log; if the law met a state it cannot handle, or the plant left its physical
+        range (:class:`~hvsa_sim.simulator.PlantFault`: not finite, or beyond the simulator's
+        :class:`~hvsa_sim.simulator.StateLimits`), ``fault`` says so and the log ends at the
+        last good sample.
     """
     sim = scenario.build_simulator()
+    sim.set_names(scenario.plant.joint_names, scenario.plant.motor_names,
+                  scenario.plant.tendon_names)
     controller = scenario.build_controller()
     plant = sim.plant
     law = controller.law
@@ -113,9 +118,6 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunLog:
             fault = f'law {law.name!r} stopped at t = {t:.6f} s: {exc}'
             break
         if record:
-            if not np.isfinite(sim.x).all():
-                fault = f'the plant state became non-finite before t = {t:.6f} s'
-                break
             i = recorded
             t_log[i] = t
             state_log[i] = sim.x
@@ -126,7 +128,11 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunLog:
             pre_log[i] = reference.pretension[0]
             tau_log[i] = sim.tau_at(t)
             recorded += 1
-        sim.advance(command.u)
+        try:
+            sim.advance(command.u)
+        except PlantFault as exc:
+            fault = str(exc)
+            break
         if progress is not None and k % report_every == 0:
             progress(k / steps)
     wall = time.perf_counter() - start

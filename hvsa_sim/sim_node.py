@@ -6,11 +6,15 @@ Publishes (relative names; QoS in :mod:`hvsa_control.ros_io`):
   simulated time of the state; motor effort is the torque applied over the period that ended
   there;
 * ``spring/torques`` (position = tendon elongation, effort = tendon force) and ``/clock``
-  every ``publish_period``.
+  every ``publish_period``;
+* ``sim/faults`` (std_msgs/String, transient local): one line for each plant fault,
+  communication reflex and reflex reset.
 
 Subscribes ``motor/torque_command`` (JointState, stamped, names = motor names, effort = torque)
 and ``external_torque`` (JointState, effort per link joint; header.stamp = when the step
 starts, zero or past = now; filtered with ``external_torque_time_constant``).
+
+Service ``~/reset`` (std_srvs/Trigger): releases a tripped communication reflex (below).
 
 Modes:
 
@@ -21,13 +25,39 @@ Modes:
   seconds) stops the simulation with a fault message naming the time and the state it stopped
   in (that state was published, so a recorder has it); the process exits 1.
 * ``realtime``: once the same readers and writer are matched, steps on the wall clock with
-  the latest command (received during the previous
-  period: one period of delay, as on a real sampled system). A command older than
-  ``command_timeout`` (simulated seconds) is counted, warned about and replaced by
-  ``stale_command_policy`` (``zero``: no motor torque; ``hold``: keep the last torque).
+  the newest command (received during the previous period: one period of delay, as on a real
+  sampled system). A command is used while it is at most ``command_timeout`` (simulated s)
+  old; a period without such a fresh command is *stale*: it is counted, logged (at most one
+  line a second, with the count) and gets ``stale_command_policy``: ``brake`` (default; the
+  motor brake of :mod:`hvsa_sim.plants`, engaged where the motors were when the commands
+  stopped, with the tendon forces of that moment, so the pretension stays and the motors come
+  to rest) or ``zero`` (no motor torque). A torque computed for an old state is never held
+  longer than ``command_timeout``: held longer, it drove the paper-000 loop unstable (about
+  15 ms of delay at 1 kHz), hence the bound of 10 ms on ``command_timeout``. When the
+  simulator itself falls more than ``MAX_CATCH_UP`` periods behind the wall clock, it does not
+  race through the missed periods (the controller could answer none of them) but slips: the
+  lost wall time is counted and reported (``slipped_s``).
 
-Exit codes: 0 at the end of ``duration``, 1 on a fault, 2 when a parameter or the scenario is
-refused (nothing starts).
+Communication reflex (realtime): more than ``reflex_max_consecutive`` stale periods in a row,
+or more than ``reflex_max_share`` of the last ``reflex_window`` periods stale, trip it
+(:mod:`hvsa_sim.reflex`; armed by the first fresh command). Then the safe state: the motor
+brake holds the motors (motor velocity driven to zero and held; the link, held by the tendons,
+settles), commands are ignored, the trip is logged and published on ``sim/faults`` with its
+counts (and listed in the statistics), and the simulator goes on braked until ``~/reset`` is
+called. A reset is refused while the newest command is not fresh. A run that ends braked by
+the reflex exits 1.
+
+State check (both modes): a control period whose end state is not finite or beyond the
+limits (``max_link_speed``, ``max_motor_speed``, ``max_tendon_force``;
+:class:`hvsa_sim.simulator.StateLimits`) is not published: the simulation stops with a fault
+naming the quantity, its value and the time (on the log and ``sim/faults``); the last good
+state was published. Exit 1.
+
+Stopping: SIGINT or SIGTERM, also twice and during a parameter call, stop the node with exit 0
+(:func:`hvsa_control.ros_io.run_node`); the realtime stepping thread ends within a period.
+
+Exit codes: 0 at the end of ``duration`` or on SIGINT/SIGTERM, 1 on a fault, 2 when a
+parameter or the scenario is refused (nothing starts).
 """
 
 from __future__ import annotations
@@ -43,24 +73,31 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from hvsa_control import topics
 from hvsa_control.clock import nanoseconds, seconds
 from hvsa_control.errors import HvsaError, InputError
-from hvsa_control.ros_io import CLOCK, declare, float_range, int_range, joint_state
-from hvsa_control.ros_io import make_executor, NameOrder, set_fifo_priority, SETPOINT, stamp
-from hvsa_control.ros_io import stamp_ns, STREAM
+from hvsa_control.ratelimit import RateLimitedLog
+from hvsa_control.ros_io import CLOCK, declare, FAULTS, float_range, int_range, joint_state
+from hvsa_control.ros_io import LATEST, NameOrder, POLL_PERIOD, run_node, set_fifo_priority
+from hvsa_control.ros_io import SETPOINT, stamp, stamp_ns, StopSignal, STREAM
+from hvsa_sim.plants import Brake
+from hvsa_sim.reflex import CommunicationReflex, ReflexConfig, ReflexTrip
 from hvsa_sim.scenario import load_scenario, Scenario
+from hvsa_sim.simulator import PlantFault, StateLimits
 
 MODES = ('lockstep', 'realtime')
 WARMUP_S = 1.0  # s of simulated time left out of the '_after_warmup' timing statistics
-POLICIES = ('zero', 'hold')
+POLICIES = ('brake', 'zero')
+#: Realtime: a simulator this many periods behind the wall clock slips instead of catching up.
+MAX_CATCH_UP = 5
 PLANT_VECTORS = ('motor_inertia', 'tendon_stiffness', 'tendon_gamma', 'motor_friction')
 
 
@@ -84,13 +121,46 @@ class SimNode(Node):
             'lockstep_timeout', 5.0, 'wall s a lockstep step may wait for its command',
             limits=float_range(0.01, 3600.0))
         self.command_timeout = self._declare(
-            'command_timeout', 0.005, 'simulated s after which a realtime command is stale',
-            limits=float_range(1e-6, 10.0))
-        self.policy = self._declare('stale_command_policy', 'zero',
-                                    'zero (no motor torque) or hold (keep the last one)')
+            'command_timeout', 0.005, 'simulated s; realtime: a command older than this is '
+            'stale and is not applied (at most 10 ms: a torque held longer for an old state '
+            'drove the loop unstable)', limits=float_range(1e-6, 0.01))
+        self.policy = self._declare('stale_command_policy', 'brake',
+                                    'realtime: brake (hold the motors where they are) or zero '
+                                    '(no motor torque) in a period without a fresh command')
         if self.policy not in POLICIES:
-            raise HvsaError(f'stale_command_policy: got {self.policy!r}; allowed: '
-                            f'{", ".join(POLICIES)}')
+            raise HvsaError(_policy_refusal(self.policy))
+        reflex = ReflexConfig(
+            max_consecutive=self._declare(
+                'reflex_max_consecutive', ReflexConfig.max_consecutive,
+                'realtime: more stale periods in a row trip the communication reflex (0: off)',
+                read_only=True, int_limits=int_range(0, 10**9)),
+            window=self._declare(
+                'reflex_window', ReflexConfig.window, 'realtime: periods of the stale-share '
+                'test of the communication reflex', read_only=True,
+                int_limits=int_range(1, 10**7)),
+            max_share=self._declare(
+                'reflex_max_share', ReflexConfig.max_share, 'realtime: a larger share of stale '
+                'periods in the window trips the communication reflex (1: off)', read_only=True,
+                limits=float_range(0.0, 1.0)))
+        self.reflex = CommunicationReflex(reflex)
+        brake_k = self._declare('brake_stiffness', 0.0, 'N m / rad; K_b of the motor brake (0: '
+                                'k_t gamma of each tendon)', read_only=True,
+                                limits=float_range(0.0, 1e9))
+        brake_d = self._declare('brake_damping', 0.0, 'N m s / rad; D_b of the motor brake (0: '
+                                '2 sqrt(K_b M_theta), critical)', read_only=True,
+                                limits=float_range(0.0, 1e9))
+        limits = StateLimits()
+        max_force = self._declare(
+            'max_tendon_force', 0.0, 'N m; a larger tendon force stops the simulation with a '
+            'fault (0: 10 k_t of each tendon)', read_only=True, limits=float_range(0.0, 1e12))
+        self.limits = StateLimits(
+            max_link_speed=self._declare(
+                'max_link_speed', limits.max_link_speed, 'rad/s; a faster link stops the '
+                'simulation with a fault', read_only=True, limits=float_range(1e-6, 1e9)),
+            max_motor_speed=self._declare(
+                'max_motor_speed', limits.max_motor_speed, 'rad/s; a faster motor stops the '
+                'simulation with a fault', read_only=True, limits=float_range(1e-6, 1e9)),
+            max_tendon_force=max_force or None)
         self.min_subscribers = self._declare(
             'min_subscribers', 1, 'stepping starts when this many readers of both state topics '
             '(and a command writer) are matched', read_only=True,
@@ -110,7 +180,10 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._on_set)
 
         self.sim = sc.build_simulator(with_timeline=False)
+        self.sim.set_limits(self.limits)
         plant = sc.plant
+        self.sim.set_names(plant.joint_names, plant.motor_names, plant.tendon_names)
+        self.brake_gains = self.sim.brake_gains(brake_k, brake_d)
         self.joint_names, self.motor_names = list(plant.joint_names), list(plant.motor_names)
         self.tendon_names = list(plant.tendon_names)
         self.motor_order = NameOrder(self.motor_names, 'motor')
@@ -118,27 +191,46 @@ class SimNode(Node):
         self.steps = sc.control_steps
         self.rejected = 0
         self.stale = 0
-        self.latest_u = self.sim.applied.copy()
-        self.latest_ns = -1
+        self.braked = 0
+        self.late_ticks = 0
+        self.slipped = 0.0
+        # Newest command as one tuple (torques, stamp ns), so the stepping thread never reads
+        # the torques of one command with the stamp of another.
+        self.latest: tuple[Any, int] = (self.sim.applied.copy(), -1)
+        self.brake: Brake | None = None
+        self.reflex_brake: Brake | None = None
         self.waiting_since = 0.0
         self.started = False
         self.started_at = 0.0
         self.finished_at = 0.0
         self.periods: list[float] = []
         self.ages: list[int] = []
+        self.fresh: bytearray = bytearray()
+        log = self.get_logger()
+        self.stale_log = RateLimitedLog(log.warning, 1.0)
+        self.refusal_log = RateLimitedLog(log.warning, 1.0)
 
         self.pub_link = self.create_publisher(JointState, topics.LINK_STATE, STREAM)
         self.pub_motor = self.create_publisher(JointState, topics.MOTOR_STATE, STREAM)
         self.pub_spring = self.create_publisher(JointState, topics.SPRING_STATE, STREAM)
         self.pub_clock = self.create_publisher(Clock, '/clock', CLOCK)
-        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command, STREAM)
+        self.pub_faults = self.create_publisher(String, topics.SIM_FAULTS, FAULTS)
+        # Realtime uses only the newest command; lockstep must see every one.
+        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command,
+                                 LATEST if self.mode == 'realtime' else STREAM)
         self.create_subscription(JointState, topics.EXTERNAL_TORQUE, self._on_torque, SETPOINT)
+        self.create_service(Trigger, topics.SIM_RESET, self._on_reset)
         self.get_logger().info(
             f'{sc.name}: {self.mode}, dt {sc.dt} s, control period {sc.control_period} s, '
             f'{sc.duration} s; publishing in namespace {self.get_namespace()!r}')
         self.go = False
         self.lock = threading.Lock()  # realtime: stepping thread vs. executor thread
         self.create_timer(0.05, self._watch)
+
+    @property
+    def timeout_ns(self) -> int:
+        """command_timeout in ns."""
+        return int(round(self.command_timeout * 1e9))
 
     # -- configuration -------------------------------------------------------------------
 
@@ -167,8 +259,7 @@ class SimNode(Node):
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
             if p.name == 'stale_command_policy' and p.value not in POLICIES:
-                return SetParametersResult(successful=False, reason=(
-                    f'stale_command_policy must be one of {", ".join(POLICIES)}'))
+                return SetParametersResult(successful=False, reason=_policy_refusal(p.value))
         for p in params:
             if p.name == 'lockstep_timeout':
                 self.lockstep_timeout = p.value
@@ -207,21 +298,53 @@ class SimNode(Node):
             u = self._parse_command(msg)
         except InputError as exc:
             self.rejected += 1
-            self.get_logger().warning(f'torque command for t = {seconds(ns):.6f} s refused '
-                                      f'({self.rejected} so far): {exc}')
+            self.refusal_log(f'torque command for t = {seconds(ns):.6f} s refused '
+                             f'({self.rejected} so far): {exc}')
             return
         if self.mode == 'realtime':
-            if ns >= self.latest_ns:
-                self.latest_u, self.latest_ns = u, ns
+            if ns >= self.latest[1]:
+                self.latest = (u, ns)
             return
         if not self.started or self.exit_code is not None or ns != self.sim.now_ns:
             return  # a late duplicate or a command for another step: not this step's answer
-        self.sim.advance(u)
+        try:
+            self.sim.advance(u)
+        except PlantFault as exc:
+            self._plant_fault(exc)
+            return
         if self.sim.k >= self.steps:
             self._publish_state()
             self._finish(0, f'{self.scenario.name}: {self.scenario.duration} s simulated')
             return
         self._publish_state()
+
+    def _on_reset(self, _request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        with self.lock:
+            response.success, response.message = self._reset()
+        self.get_logger().info(f'~/reset: {response.message}')
+        return response
+
+    def _reset(self) -> tuple[bool, str]:
+        if self.mode != 'realtime':
+            return False, 'lockstep has no communication reflex; nothing to reset'
+        trip = self.reflex.tripped
+        if trip is None:
+            return True, 'the communication reflex is not tripped; nothing to reset'
+        _u, ns = self.latest
+        age = self.sim.now_ns - ns
+        if ns < 0 or age > self.timeout_ns:
+            newest = 'none arrived' if ns < 0 else f'the newest is {seconds(age):.6f} s old'
+            return False, (f'refused at t = {self.sim.now:.6f} s: no fresh torque command '
+                           f'({newest}; command_timeout {self.command_timeout} s); the brake '
+                           'stays on until the controller answers')
+        self.reflex.reset()
+        self.reflex_brake = None
+        self.brake = None
+        message = (f'communication reflex (tripped at t = {trip.t:.6f} s) reset at '
+                   f't = {self.sim.now:.6f} s; commands are applied again')
+        self.pub_faults.publish(String(data=message))
+        return True, message
 
     # -- start and lockstep watchdog ------------------------------------------------------
 
@@ -252,18 +375,22 @@ class SimNode(Node):
 
     # -- realtime ------------------------------------------------------------------------
 
-    def run_realtime(self, executor: Any) -> None:
+    def run_realtime(self, executor: Any, stop: StopSignal) -> None:
         """Step on the wall clock while another thread spins the executor.
 
         The stepping thread sleeps between ticks (releasing the GIL), so the executor thread
         delivers commands and setpoints as they arrive; the GIL switch interval is shortened
-        so that a command waiting for the GIL during a step is delivered within 0.1 ms.
+        so that a command waiting for the GIL during a step is delivered within 0.1 ms. Both
+        loops end within a period of a stop signal.
         """
-        stop = threading.Event()
+        done = threading.Event()
 
         def spin() -> None:
-            while not stop.is_set() and rclpy.ok():
-                executor.spin_once(timeout_sec=0.05)
+            try:
+                while not done.is_set() and self.context.ok():
+                    executor.spin_once(timeout_sec=0.05)
+            except ExternalShutdownException:
+                pass
 
         thread = threading.Thread(target=spin, name='hvsa_sim_executor', daemon=True)
         sys.setswitchinterval(1e-4)
@@ -272,15 +399,15 @@ class SimNode(Node):
         thread.start()
         try:
             while not self.go:
-                if self.exit_code is not None or not rclpy.ok():
+                if self.exit_code is not None or stop.requested or not self.context.ok():
                     return
                 time.sleep(0.01)
-            self._step_on_wall_clock()
+            self._step_on_wall_clock(stop)
         finally:
-            stop.set()
+            done.set()
             thread.join(timeout=2.0)
 
-    def _step_on_wall_clock(self) -> None:
+    def _step_on_wall_clock(self, stop: StopSignal) -> None:
         period_ns = self.sim.period_ns
         period = seconds(period_ns)
         with self.lock:
@@ -288,7 +415,7 @@ class SimNode(Node):
             self.started_at = next_tick = time.perf_counter()
             self._publish_state()
         last = None
-        while self.exit_code is None and rclpy.ok():
+        while self.exit_code is None and not stop.requested and self.context.ok():
             next_tick += period
             remaining = next_tick - time.perf_counter()
             if remaining > 1e-4:
@@ -296,30 +423,79 @@ class SimNode(Node):
             while time.perf_counter() < next_tick:
                 time.sleep(0)  # yield the GIL while waiting out the last fraction
             now = time.perf_counter()
+            if now - next_tick > period:
+                self.late_ticks += 1
+                if now - next_tick > MAX_CATCH_UP * period:
+                    self.slipped += now - next_tick
+                    next_tick = now  # slip: simulated time does not race to catch up
             if last is not None:
                 self.periods.append(now - last)
             last = now
             with self.lock:
                 self._tick(period_ns)
-            if self.steps and self.sim.k >= self.steps:
-                self._finish(0, f'{self.scenario.name}: {self.scenario.duration} s simulated')
+            self.stale_log.tick()
+            if self.steps and self.sim.k >= self.steps and self.exit_code is None:
+                self._end_of_run()
 
     def _tick(self, period_ns: int) -> None:
-        u, ns = self.latest_u, self.latest_ns
-        age = self.sim.now_ns - ns if ns >= 0 else None
+        sim = self.sim
+        u, ns = self.latest
+        age = sim.now_ns - ns if ns >= 0 else None
         if age is not None:
             self.ages.append(age // period_ns)
-        if age is None or seconds(age) > self.command_timeout:
+        fresh = age is not None and age <= self.timeout_ns
+        self.fresh.append(fresh)
+        trip = self.reflex.period(fresh, sim.now)
+        if trip is not None:
+            self._trip(trip)
+        if not fresh:
             self.stale += 1
-            if self.stale == 1 or self.stale % 1000 == 0:
-                self.get_logger().warning(
+        try:
+            if self.reflex_brake is not None:
+                self.braked += 1
+                sim.advance_braked(self.reflex_brake)
+            elif fresh:
+                self.brake = None
+                sim.advance(u)
+            else:
+                self.stale_log(
                     f'no torque command newer than {self.command_timeout} s at '
-                    f't = {self.sim.now:.4f} s ({self.stale} stale periods so far); '
+                    f't = {sim.now:.4f} s ({self.stale} stale periods so far); '
                     f'applying policy {self.policy!r}')
-            if self.policy == 'zero':
-                u = u * 0.0
-        self.sim.advance(u)
+                if self.policy == 'brake':
+                    self.braked += 1
+                    if self.brake is None:
+                        self.brake = sim.brake_here(self.brake_gains)
+                    sim.advance_braked(self.brake)
+                else:
+                    sim.advance(u * 0.0)
+        except PlantFault as exc:
+            self._plant_fault(exc)
+            return
         self._publish_state()
+
+    def _trip(self, trip: ReflexTrip) -> None:
+        self.reflex_brake = self.brake or self.sim.brake_here(self.brake_gains)
+        theta = self.reflex_brake.theta_hold.tolist()
+        message = (f'communication reflex at t = {trip.t:.6f} s: {trip.reason}; '
+                   f'{trip.stale_total} of {trip.periods_total} periods stale since it was '
+                   f'armed. Safe state: motors braked at theta = {theta} rad (motor velocity '
+                   'driven to zero and held), commands ignored; call ~/reset to go on')
+        self.get_logger().error(message)
+        self.pub_faults.publish(String(data=message))
+
+    def _end_of_run(self) -> None:
+        done = f'{self.scenario.name}: {self.scenario.duration} s simulated'
+        trip = self.reflex.tripped
+        if trip is not None:
+            self._finish(1, f'{done}, ended braked by the communication reflex (tripped at '
+                            f't = {trip.t:.6f} s, not reset)')
+        else:
+            self._finish(0, done)
+
+    def _plant_fault(self, exc: PlantFault) -> None:
+        self.pub_faults.publish(String(data=str(exc)))
+        self._finish(1, str(exc))
 
     # -- output --------------------------------------------------------------------------
 
@@ -357,8 +533,10 @@ class SimNode(Node):
         """Run statistics for benchmarks.
 
         Both modes: simulated and wall seconds from the start of stepping, real-time factor.
-        Realtime: |period - T| percentiles (s) and how old the applied commands were
-        (control periods).
+        Realtime: |period - T| percentiles (s); how old the applied commands were (control
+        periods); stale periods (no command at most command_timeout old: exactly the periods
+        that got the stale policy or the reflex brake) and their share; ticks that started
+        more than a period late and the wall time slipped; braked periods and reflex trips.
         """
         end = self.finished_at or time.perf_counter()
         wall = end - self.started_at if self.started else 0.0
@@ -366,7 +544,16 @@ class SimNode(Node):
             'mode': self.mode, 'simulated_s': self.sim.now, 'wall_s': wall,
             'real_time_factor': self.sim.now / wall if wall > 0 else None,
             'control_period_s': self.scenario.control_period, 'dt_s': self.scenario.dt,
-            'stale_periods': self.stale, 'rejected_inputs': self.rejected}
+            'stale_periods': self.stale, 'rejected_inputs': self.rejected,
+            'command_timeout_s': self.command_timeout, 'stale_command_policy': self.policy}
+        if self.mode != 'realtime':
+            return summary
+        summary.update({
+            'stale_share': self.stale / len(self.fresh) if self.fresh else None,
+            'braked_periods': self.braked, 'late_ticks': self.late_ticks,
+            'slipped_s': self.slipped,
+            'reflex_trips': [trip.counts() for trip in self.reflex.trips],
+            'reflex_tripped_at_end': self.reflex.tripped is not None})
         period = self.scenario.control_period
         # Statistics over the whole run and without its first WARMUP_S of simulated time
         # (first callbacks of freshly started processes).
@@ -374,19 +561,38 @@ class SimNode(Node):
         for suffix, first in (('', 0), ('_after_warmup', skip)):
             jitter = sorted(abs(p - period) for p in self.periods[first:])
             ages = sorted(a for a in self.ages[first:])
+            fresh = self.fresh[first:]
             if not jitter:
                 continue
+            stale = len(fresh) - sum(fresh)
             summary.update({
-                f'ticks{suffix}': len(jitter),
+                f'ticks{suffix}': len(fresh),
                 f'jitter_median_s{suffix}': statistics.median(jitter),
                 f'jitter_p99_s{suffix}': _percentile(jitter, 0.99),
                 f'jitter_max_s{suffix}': jitter[-1],
                 f'command_age_p99_periods{suffix}': _percentile(ages, 0.99) if ages else None,
                 f'command_age_max_periods{suffix}': ages[-1] if ages else None,
-                f'stale_periods{suffix}': sum(1 for a in ages if a * period >
-                                              self.command_timeout) + (
-                    len(jitter) - len(ages))})
+                f'stale_periods{suffix}': stale,
+                f'stale_share{suffix}': stale / len(fresh)})
         return summary
+
+    def write_statistics(self) -> None:
+        """Log the realtime timing and write ``stats_file`` (at exit)."""
+        self.stale_log.flush()
+        self.refusal_log.flush()
+        if not self.started:
+            return
+        summary = self.timing_summary()
+        if self.mode == 'realtime':
+            self.get_logger().info('realtime timing: ' + json.dumps(summary))
+        if self.stats_file:
+            Path(self.stats_file).write_text(json.dumps(summary, indent=1))
+
+
+def _policy_refusal(value: Any) -> str:
+    why = (' (hold was removed: a torque held for an old state drove the loop unstable; brake '
+           'holds the motors instead)' if value == 'hold' else '')
+    return f'stale_command_policy: got {value!r}; allowed: {", ".join(POLICIES)}{why}'
 
 
 def _percentile(values: list[Any], q: float) -> Any:
@@ -404,36 +610,19 @@ def _multiple(name: str, value: float, base: float) -> int:
     return int(count)
 
 
+def _run(node: SimNode, executor: Any, stop: StopSignal) -> int:
+    if node.mode == 'realtime':
+        node.run_realtime(executor, stop)
+    while not stop.requested and node.exit_code is None and node.context.ok():
+        executor.spin_once(timeout_sec=POLL_PERIOD)
+    if stop.requested and node.exit_code is None:
+        node.get_logger().info(f'{stop.signal_name} at t = {node.sim.now:.6f} s')
+    return node.exit_code or 0
+
+
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        try:
-            node = SimNode()
-        except HvsaError as exc:
-            print(f'hvsa_sim: error: {exc}', file=sys.stderr)
-            return 2
-        executor = make_executor()
-        executor.add_node(node)
-        if node.mode == 'realtime':
-            node.run_realtime(executor)
-        while rclpy.ok() and node.exit_code is None:
-            executor.spin_once(timeout_sec=0.1)
-        code = node.exit_code or 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 0
-    finally:
-        if node is not None:
-            if node.started:
-                summary = node.timing_summary()
-                if node.mode == 'realtime':
-                    node.get_logger().info('realtime timing: ' + json.dumps(summary))
-                if node.stats_file:
-                    Path(node.stats_file).write_text(json.dumps(summary, indent=1))
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the simulator; the exit code as the module docstring says."""
+    return run_node('hvsa_sim', SimNode, args, _run, SimNode.write_statistics)
 
 
 if __name__ == '__main__':

@@ -2,21 +2,98 @@
 
 The simulator owns time (integer nanoseconds, :mod:`hvsa_control.clock`) and the integrator.
 ``advance(u)`` holds the command for one control period and integrates the plant over it with
-fixed-step RK4. The offline runner and the ``hvsa_sim`` node both use this class.
+fixed-step RK4; ``advance_braked(brake)`` integrates it with the motor brake instead
+(:class:`hvsa_sim.plants.Brake`). The offline runner and the ``hvsa_sim`` node both use this
+class.
+
+State check: a period whose end state is not finite, or beyond :class:`StateLimits`, is not
+accepted. ``advance`` then raises :class:`PlantFault`, naming the quantity, its value and the
+time, and leaves the simulator in the last good state (time, state and applied torque as they
+were before the call), so whoever publishes the state never publishes the bad one.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+import math
+from typing import Sequence
+
 import numpy as np
 
 from hvsa_control.clock import seconds
-from hvsa_control.errors import InputError
+from hvsa_control.errors import HvsaError, InputError
 from hvsa_control.laws.base import MeasuredState
 from hvsa_control.trajectories import Channel, Values
 from hvsa_sim.integrator import rk4_step
-from hvsa_sim.plants import AntagonisticJointPlant, PlantOutputs
+from hvsa_sim.plants import AntagonisticJointPlant, Brake, BrakeGains, PlantOutputs
 
 FloatArray = np.ndarray
+
+#: Default bound on each tendon's force as a multiple of its k_t: the tendon is then
+#: 1 + TENDON_FORCE_FACTOR times stiffer than slack (f = k_t (exp(gamma x) - 1)).
+TENDON_FORCE_FACTOR = 10.0
+
+
+@dataclass(frozen=True)
+class StateLimits:
+    """Bounds beyond which the simulated state is not physical.
+
+    The shipped scenarios stay below 1.2 rad/s and 11 N m; the defaults are far above that and
+    far below what a diverging loop reaches within a few periods.
+
+    Attributes:
+        max_link_speed: bound on |qd|, rad/s.
+        max_motor_speed: bound on |theta_d|, rad/s.
+        max_tendon_force: bound on each tendon force f_t, N m; None: TENDON_FORCE_FACTOR k_t
+            of each tendon (a tendon force bounded that way also bounds the elongation, to
+            ln(1 + f_max / k_t) / gamma). A slack tendon's force is bounded below by -k_t in
+            the model, so only tension is bounded.
+    """
+
+    max_link_speed: float = 50.0
+    max_motor_speed: float = 50.0
+    max_tendon_force: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ('max_link_speed', 'max_motor_speed', 'max_tendon_force'):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0.0):
+                raise HvsaError(f'{name}: must be finite and > 0, got {value}')
+
+    def tendon_force_bound(self, plant: AntagonisticJointPlant) -> FloatArray:
+        """The bound on each tendon force, N m."""
+        k = plant.model.tendon_stiffness
+        if self.max_tendon_force is None:
+            return TENDON_FORCE_FACTOR * k
+        return np.full(k.shape, float(self.max_tendon_force))
+
+
+class PlantFault(HvsaError):
+    """The plant state left the physical range; the simulator stayed in the last good state.
+
+    Attributes:
+        quantity: what went out of range, e.g. ``'link speed qd[joint]'``.
+        value: its value (in ``unit``).
+        unit: the unit of value.
+        t: start of the control period whose end state was refused, s (the last good state).
+    """
+
+    def __init__(self, quantity: str, value: float, unit: str, problem: str, t: float,
+                 period: float, state: MeasuredState, applied: FloatArray | None) -> None:
+        self.quantity = quantity
+        self.value = value
+        self.unit = unit
+        self.t = t
+        if applied is None:
+            super().__init__(f'plant fault in the initial state: {quantity} = {value:.6g} {unit} '
+                             f'{problem}; change the initial state or the limits')
+            return
+        super().__init__(
+            f'plant fault in the control period from t = {t:.6f} s to {t + period:.6f} s '
+            f'(motor torques {applied.tolist()} N m): {quantity} = {value:.6g} {unit} '
+            f'{problem}; the simulation stopped in the last good state, t = {t:.6f} s, '
+            f'q = {state.q.tolist()}, qd = {state.qd.tolist()}, theta = {state.theta.tolist()}, '
+            f'theta_d = {state.theta_d.tolist()}')
 
 
 class Simulator:
@@ -27,10 +104,14 @@ class Simulator:
         x0: initial stacked state.
         dt_ns: integration step, ns.
         period_ns: control period, ns (a multiple of dt_ns).
+        limits: bounds of the state check (default: StateLimits()).
+
+    Raises:
+        PlantFault: x0 itself is outside the limits.
     """
 
     def __init__(self, plant: AntagonisticJointPlant, x0: FloatArray, dt_ns: int,
-                 period_ns: int) -> None:
+                 period_ns: int, limits: StateLimits | None = None) -> None:
         if period_ns % dt_ns:
             raise ValueError('the control period must be a multiple of dt')
         self.plant = plant
@@ -43,6 +124,36 @@ class Simulator:
         self.external_torque = Channel(np.zeros(plant.n), 1)
         self.applied = np.zeros(plant.m)
         self._tau_cache: dict[float, FloatArray] = {}
+        n, m = plant.n, plant.m
+        self._labels = ([f'{i}' for i in range(n)], [f'{i}' for i in range(m)],
+                        [f'{i}' for i in range(m)])
+        self._speeds = np.r_[n:2 * n, 2 * n + m:2 * (n + m)]
+        self.set_limits(limits or StateLimits())
+        self._check(self.x, 0.0, None)
+
+    # -- configuration ---------------------------------------------------------------------
+
+    def set_limits(self, limits: StateLimits) -> None:
+        """Use other bounds for the state check from the next period on."""
+        plant = self.plant
+        self.limits = limits
+        self._speed_bound = np.concatenate((np.full(plant.n, limits.max_link_speed),
+                                            np.full(plant.m, limits.max_motor_speed)))
+        self._force_bound = limits.tendon_force_bound(plant)
+        model = plant.model
+        self._elongation_bound = np.log1p(self._force_bound / model.tendon_stiffness) / (
+            model.tendon_gamma)
+
+    def set_names(self, joints: Sequence[str], motors: Sequence[str],
+                  tendons: Sequence[str]) -> None:
+        """Names used in fault messages (default: indices)."""
+        self._labels = (list(joints), list(motors), list(tendons))
+
+    def brake_gains(self, stiffness: float = 0.0, damping: float = 0.0) -> BrakeGains:
+        """Brake gains for this plant (see :meth:`BrakeGains.for_model`)."""
+        return BrakeGains.for_model(self.plant.model, stiffness, damping)
+
+    # -- state -----------------------------------------------------------------------------
 
     @property
     def now_ns(self) -> int:
@@ -83,14 +194,93 @@ class Simulator:
         self.external_torque.add_step_to(max(start, self.now), time_constant, arr)
         self._tau_cache.clear()
 
+    # -- stepping --------------------------------------------------------------------------
+
     def advance(self, u: FloatArray) -> None:
-        """Hold motor torques u (N m) for one control period and integrate."""
-        self.applied = np.array(u, dtype=float)
+        """Hold motor torques u (N m) for one control period and integrate.
+
+        Raises:
+            PlantFault: the end state is not finite or beyond the limits; nothing changed.
+        """
+        applied = np.array(u, dtype=float)
         t = self.now
-        dynamics = self.plant.dynamics(self.applied, self.tau_at)
+        dynamics = self.plant.dynamics(applied, self.tau_at)
         x = self.x
         dt = self._dt
-        for j in range(self._substeps):
-            x = rk4_step(dynamics, t + j * dt, x, dt)
+        with np.errstate(over='ignore', invalid='ignore'):  # a diverging state is refused below
+            for j in range(self._substeps):
+                x = rk4_step(dynamics, t + j * dt, x, dt)
+        self._accept(x, applied)
+
+    def brake_here(self, gains: BrakeGains) -> Brake:
+        """A brake holding the motors where they are now, with the tendon forces of now."""
+        n, m = self.plant.n, self.plant.m
+        return Brake(self.x[2 * n:2 * n + m].copy(), self.outputs().force.copy(), gains)
+
+    def advance_braked(self, brake: Brake) -> None:
+        """Integrate one control period with the motor torques of ``brake``.
+
+        ``applied`` becomes the brake torque averaged over the integration steps (taken at
+        the start of each).
+
+        Raises:
+            PlantFault: as :meth:`advance`.
+        """
+        n, m = self.plant.n, self.plant.m
+        t = self.now
+        dynamics = self.plant.braked_dynamics(brake, self.tau_at)
+        x = self.x
+        dt = self._dt
+        total = np.zeros(m)
+        with np.errstate(over='ignore', invalid='ignore'):
+            for j in range(self._substeps):
+                total += brake.torque(x[2 * n:2 * n + m], x[2 * n + m:])
+                x = rk4_step(dynamics, t + j * dt, x, dt)
+        self._accept(x, total / self._substeps)
+
+    def _accept(self, x: FloatArray, applied: FloatArray) -> None:
+        self._check(x, self.now, applied)
         self.x = x
+        self.applied = applied
         self.k += 1
+
+    def _check(self, x: FloatArray, t: float, applied: FloatArray | None) -> None:
+        """Raise PlantFault unless x is finite and within the limits.
+
+        Args:
+            x: the state to check.
+            t: start of the period that ended in x, s.
+            applied: the motor torques over that period, N m (None: x is the initial state).
+        """
+        with np.errstate(invalid='ignore'):
+            elongation = self.plant.elongation(x)
+        if (np.isfinite(x).all() and (np.abs(x[self._speeds]) <= self._speed_bound).all()
+                and (elongation <= self._elongation_bound).all()):
+            return
+        n, m = self.plant.n, self.plant.m
+        joints, motors, tendons = self._labels
+        symbols = ([(f'q[{j}]', 'rad') for j in joints] + [(f'qd[{j}]', 'rad/s') for j in joints]
+                   + [(f'theta[{j}]', 'rad') for j in motors]
+                   + [(f'theta_d[{j}]', 'rad/s') for j in motors])
+        period = seconds(self.period_ns)
+        last = self.measured()
+        for i, (symbol, unit) in enumerate(symbols):
+            if not math.isfinite(x[i]):
+                raise PlantFault(symbol, float(x[i]), unit, 'is not finite', t, period, last,
+                                 applied)
+        for i, bound in zip(self._speeds, self._speed_bound):
+            if abs(x[i]) > bound:
+                kind = 'link speed' if i < 2 * n else 'motor speed'
+                name = 'max_link_speed' if i < 2 * n else 'max_motor_speed'
+                symbol, unit = symbols[i]
+                raise PlantFault(f'{kind} {symbol}', float(x[i]), unit,
+                                 f'is beyond {name} = {bound:g} rad/s', t, period, last,
+                                 applied)
+        with np.errstate(over='ignore'):
+            force = self.plant.model.spring.force(elongation)
+        for j in range(m):
+            if elongation[j] > self._elongation_bound[j]:
+                raise PlantFault(
+                    f'tendon force f_t[{tendons[j]}]', float(force[j]), 'N m',
+                    f'(elongation {elongation[j]:.6g} rad) is beyond max_tendon_force = '
+                    f'{self._force_bound[j]:g} N m', t, period, last, applied)

@@ -125,17 +125,36 @@ def test_align_pairs_series_recorded_at_different_rates():
     np.testing.assert_array_equal(fast.position[i_fast, 0], 10.0 * slow.position[i_slow, 0])
 
 
-def test_cli_reports_a_law_fault_with_exit_1_and_keeps_the_bag(tmp_path):
-    """A state the I&I law cannot handle (it would need a pushing tendon) stops the run."""
+def test_cli_reports_a_fault_with_exit_1_and_keeps_the_bag(tmp_path):
+    """A state the I&I law answers with thousands of N m stops the run at the plant's bound.
+
+    From q = 1.5 rad the law commands kN m torques; the motors pass max_motor_speed (50 rad/s)
+    within a few ms, and the simulator stops with the last good state (exit 1).
+    """
     bag = tmp_path / 'bag'
     proc = subprocess.run(
         [sys.executable, '-m', 'hvsa_sim.scenario_cli', 'run', 'antagonistic_ii', '--bag',
-         str(bag), '--quiet', '--set', 'plant.initial.q=[5.0]', '--set', 'duration=0.01',
+         str(bag), '--quiet', '--set', 'plant.initial.q=[1.5]', '--set', 'duration=0.01',
          '--set', 'timeline=[{at: 0.0, pretension: {value: [1.0], ramp: 0.5}}]'],
         capture_output=True, text=True, cwd=REPO, timeout=120)
     assert proc.returncode == 1, proc.stderr
-    assert "FAULT: law 'ii' stopped at t = " in proc.stderr and 'push' in proc.stderr
+    assert 'FAULT: plant fault in the control period from t = ' in proc.stderr
+    assert 'motor speed theta_d[motor_' in proc.stderr and 'max_motor_speed = 50' in proc.stderr
     data = read_bag(bag)
-    assert data.custom['hvsa.fault'].startswith("law 'ii' stopped")
-    link = data.topic(topics.LINK_STATE)
-    assert 0 < len(link.t) < 10 and np.isfinite(link.position).all()
+    assert data.custom['hvsa.fault'].startswith('plant fault')
+    motor = data.topic(topics.MOTOR_STATE)
+    assert 0 < len(motor.t) < 10 and np.isfinite(motor.position).all()
+    assert np.abs(motor.velocity).max() <= 50.0
+
+
+def test_a_non_physical_initial_state_is_refused_with_exit_2(tmp_path):
+    """q = 5 rad stretches tendon 2 by 5 rad: 500 (e^5 - 1) = 73.7 kN m, beyond 10 k_t."""
+    proc = subprocess.run(
+        [sys.executable, '-m', 'hvsa_sim.scenario_cli', 'run', 'antagonistic_ii', '--bag',
+         str(tmp_path / 'bag'), '--quiet', '--set', 'plant.initial.q=[5.0]', '--set',
+         'duration=0.01', '--set', 'timeline=[{at: 0.0, pretension: {value: [1.0], ramp: 0.5}}]'],
+        capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    force = 500.0 * np.expm1(5.0)
+    assert f'tendon force f_t[1] = {force:.6g} N m' in proc.stderr
+    assert not (tmp_path / 'bag').exists()
