@@ -10,8 +10,11 @@
     scenario: antagonistic_ii
     mode: lockstep                 # or realtime
     lockstep_timeout: 5.0          # wall s a step may wait for its command
-    command_timeout: 0.005         # simulated s; realtime: older commands are stale
-    stale_command_policy: zero     # realtime: zero motor torque, or hold the last command
+    command_timeout: 0.005         # simulated s (at most 0.01); realtime: older commands are stale
+    stale_command_policy: brake    # realtime: brake (hold the motors) or zero motor torque
+    reflex_max_consecutive: 100    # realtime: more stale periods in a row trip the reflex
+    reflex_window: 1000            # realtime: periods of the stale-share test
+    reflex_max_share: 0.5          # realtime: a larger stale share in the window trips it
     min_subscribers: 1             # lockstep: state readers needed before t = 0
 /**/hvsa_controller:
   ros__parameters:

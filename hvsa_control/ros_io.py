@@ -312,9 +312,10 @@ def run_node(prog: str, build: Callable[[], NodeT], args: list[str] | None = Non
     initialises rclpy without its signal handlers, builds the node (an HvsaError: 2, nothing
     started), spins it (``run``, default :func:`spin_until_stopped`; its return value is the
     exit code), then calls ``finish``, destroys the node and shuts the context down, whatever
-    happened. ``run`` must end soon after ``stop.requested`` turns true. The flag handlers
-    stay installed until the process exits, so a signal that comes while it stops is ignored
-    as well.
+    happened. ``run`` must end soon after ``stop.requested`` turns true. A signal that comes
+    while it stops is ignored as well; at the end SIGINT and SIGTERM are set to SIG_IGN, so
+    one that comes while the interpreter finalizes cannot kill the process either (so call
+    this only as the process's entry).
 
     Args:
         prog: executable name for messages.
@@ -356,4 +357,9 @@ def run_node(prog: str, build: Callable[[], NodeT], args: list[str] | None = Non
                 executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
         rclpy.try_shutdown()
+        # The process is about to exit: a late signal (launch forwards Ctrl-C once more) must
+        # not kill it with the default action while Python finalizes, which puts back the
+        # default handlers it had replaced but leaves ignored signals ignored.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
     return code

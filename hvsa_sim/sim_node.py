@@ -73,6 +73,7 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -577,7 +578,12 @@ class SimNode(Node):
         return summary
 
     def write_statistics(self) -> None:
-        """Log the realtime timing and write ``stats_file`` (at exit)."""
+        """At exit: let the readers have the last messages, log the realtime timing and write
+        ``stats_file``."""
+        deadline = time.monotonic() + 1.0  # at most 1 s for readers that went away
+        for pub in (self.pub_faults, self.pub_link, self.pub_motor, self.pub_spring):
+            left = max(0.0, deadline - time.monotonic())
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
         self.stale_log.flush()
         self.refusal_log.flush()
         if not self.started:

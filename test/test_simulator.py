@@ -1,0 +1,229 @@
+"""The pure simulator: state check, motor brake, communication reflex, rate-limited log."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.errors import HvsaError
+from hvsa_control.ratelimit import RateLimitedLog
+from hvsa_sim.plants import AntagonisticJointPlant
+from hvsa_sim.reflex import CommunicationReflex, ReflexConfig
+from hvsa_sim.simulator import PlantFault, Simulator, StateLimits, TENDON_FORCE_FACTOR
+
+DT_NS, PERIOD_NS = 100_000, 1_000_000  # 0.1 ms integration, 1 ms control
+
+
+def make_model() -> AntagonisticJointModel:
+    # Unequal tendons and motors, so that a mixed-up index shows.
+    return AntagonisticJointModel(np.array([[1.0]]), np.array([0.5, 0.4]),
+                                  np.array([[1.0, -1.0]]), np.array([500.0, 300.0]),
+                                  np.array([1.0, 2.0]), np.array([0.001, 0.002]))
+
+
+def make_sim(x0=None, limits=None) -> Simulator:
+    plant = AntagonisticJointPlant(make_model())
+    sim = Simulator(plant, np.zeros(6) if x0 is None else np.asarray(x0, dtype=float), DT_NS,
+                    PERIOD_NS, limits)
+    sim.set_names(['joint'], ['motor_1', 'motor_2'], ['tendon_1', 'tendon_2'])
+    return sim
+
+
+def energy(plant: AntagonisticJointPlant, x: np.ndarray, brake=None) -> float:
+    """Kinetic + tendon + brake-spring energy; the brake potential is
+    1/2 K_b (theta - theta_b)^2 - f_b (theta - theta_b), whose force is the brake's."""
+    model = plant.model
+    qd, theta, theta_d = x[1:2], x[2:4], x[4:]
+    k, g = model.tendon_stiffness, model.tendon_gamma
+    e = plant.elongation(x)
+    tendon = np.sum(k * (np.expm1(g * e) / g - e))  # integral of f_t de from 0
+    kinetic = 0.5 * qd @ model.link_inertia @ qd + 0.5 * np.sum(model.motor_inertia * theta_d**2)
+    if brake is None:
+        return float(kinetic + tendon)
+    d = theta - brake.theta_hold
+    spring = np.sum(0.5 * brake.gains.stiffness * d**2 - brake.force * d)
+    return float(kinetic + tendon + spring)
+
+
+# -- state check ------------------------------------------------------------------------
+
+def test_a_diverging_period_is_refused_and_the_last_good_state_kept():
+    sim = make_sim()
+    sim.advance(np.array([1.0, 1.0]))
+    x, k, applied = sim.x.copy(), sim.k, sim.applied.copy()
+    with pytest.raises(PlantFault) as info:
+        sim.advance(np.array([1e300, 0.0]))
+    assert sim.k == k and sim.applied.tolist() == applied.tolist()
+    np.testing.assert_array_equal(sim.x, x)
+    fault = info.value
+    assert not np.isfinite(fault.value) or abs(fault.value) > 50.0
+    assert fault.t == pytest.approx(0.001)
+    assert 'from t = 0.001000 s to 0.002000 s' in str(fault) and '1e+300' in str(fault)
+
+
+def test_the_speed_bound_trips_in_the_period_an_unbounded_run_first_exceeds_it():
+    """Two runs must agree: the bounded one stops exactly where the free one passes 0.5 rad/s."""
+    tau = np.array([20.0])
+    free = make_sim()
+    bounded = make_sim(limits=StateLimits(max_link_speed=0.5))
+    for sim in (free, bounded):
+        sim.set_external_torque(0.0, 0.0, tau)
+    u = np.zeros(2)
+    k = 0
+    while True:
+        free.advance(u)
+        if abs(free.x[1]) > 0.5:
+            break
+        bounded.advance(u)
+        k += 1
+    before = bounded.x.copy()
+    with pytest.raises(PlantFault) as info:
+        bounded.advance(u)
+    np.testing.assert_array_equal(bounded.x, before)
+    assert info.value.quantity == 'link speed qd[joint]'
+    assert info.value.value == pytest.approx(free.x[1], rel=1e-12)
+    assert info.value.t == pytest.approx(k * 1e-3)
+    assert 'max_link_speed = 0.5 rad/s' in str(info.value)
+
+
+@pytest.mark.parametrize('tendon', [0, 1])
+def test_the_tendon_force_bound_is_an_elongation_bound_from_the_model(tendon):
+    """f_t <= 10 k_t  <=>  elongation <= ln(11) / gamma (for each tendon's own k_t, gamma)."""
+    model = make_model()
+    bound = np.log1p(TENDON_FORCE_FACTOR) / model.tendon_gamma[tendon]
+    theta = np.zeros(2)
+    theta[tendon] = bound * (1 - 1e-9)
+    make_sim([0.0, 0.0, *theta, 0.0, 0.0])  # just inside: accepted
+    theta[tendon] = bound * (1 + 1e-6)
+    with pytest.raises(PlantFault) as info:
+        make_sim([0.0, 0.0, *theta, 0.0, 0.0])
+    force = model.tendon_stiffness[tendon] * np.expm1(model.tendon_gamma[tendon] * theta[tendon])
+    assert info.value.quantity == f'tendon force f_t[{tendon}]'
+    assert info.value.value == pytest.approx(force)
+    assert force > TENDON_FORCE_FACTOR * model.tendon_stiffness[tendon]
+    assert 'initial state' in str(info.value)
+
+
+def test_non_finite_initial_states_and_bad_limits_are_refused():
+    with pytest.raises(PlantFault, match=r'q\[0\] = nan rad is not finite'):
+        make_sim([np.nan, 0, 0, 0, 0, 0])
+    with pytest.raises(HvsaError, match='max_link_speed'):
+        StateLimits(max_link_speed=0.0)
+
+
+# -- brake ------------------------------------------------------------------------------
+
+def moving_state() -> np.ndarray:
+    """A state with pretension (both tendons stretched 0.01 rad) and everything moving."""
+    return np.array([0.05, 0.8, 0.05 + 0.01, -0.05 + 0.01, 0.7, -0.9])
+
+
+def test_the_brake_only_removes_energy_and_brings_the_plant_to_rest():
+    """dE/dt = -theta_d^T (D_b + f_f0) theta_d <= 0 for the braked plant without tau_ext."""
+    sim = make_sim(moving_state())
+    brake = sim.brake_here(sim.brake_gains())
+    plant = sim.plant
+    energies = [energy(plant, sim.x, brake)]
+    for _ in range(3000):
+        sim.advance_braked(brake)
+        energies.append(energy(plant, sim.x, brake))
+    steps = np.diff(energies)
+    assert steps.max() < 1e-9 * energies[0]
+    assert energies[-1] < 1e-3 * energies[0] + min(energies)
+    # At rest: motor torques balance the tendon forces, the link torque P f_t vanishes.
+    x = sim.x
+    assert np.abs(x[[1, 4, 5]]).max() < 1e-3
+    force = sim.outputs().force
+    np.testing.assert_allclose(brake.torque(x[2:4], x[4:]), force, atol=1e-3)
+    assert abs(sim.outputs().link_torque[0]) < 1e-3
+    # The tendons kept pulling, and the motors stayed near where the brake caught them.
+    assert force.min() > 0.0
+    assert np.abs(x[2:4] - brake.theta_hold).max() < 0.05
+
+
+def test_brake_default_gains_come_from_the_model():
+    model = make_model()
+    gains = make_sim().brake_gains()
+    np.testing.assert_allclose(gains.stiffness, model.tendon_stiffness * model.tendon_gamma)
+    np.testing.assert_allclose(gains.damping, 2 * np.sqrt(gains.stiffness * model.motor_inertia))
+    given = make_sim().brake_gains(stiffness=100.0, damping=3.0)
+    assert given.stiffness.tolist() == [100.0, 100.0] and given.damping.tolist() == [3.0, 3.0]
+
+
+def test_braked_applied_torque_is_the_brake_torque_averaged_over_the_steps():
+    sim = make_sim(moving_state())
+    brake = sim.brake_here(sim.brake_gains())
+    # Integrate the same period by hand with 10 steps and average the brake torque.
+    from hvsa_sim.integrator import rk4_step
+    f = sim.plant.braked_dynamics(brake, lambda t: np.zeros(1))
+    x, total = sim.x.copy(), np.zeros(2)
+    for j in range(10):
+        total += brake.torque(x[2:4], x[4:])
+        x = rk4_step(f, j * 1e-4, x, 1e-4)
+    sim.advance_braked(brake)
+    np.testing.assert_allclose(sim.applied, total / 10, rtol=1e-12)
+    np.testing.assert_allclose(sim.x, x, rtol=1e-12)
+    # The braked right-hand side is the plant's with u = brake.torque(theta, theta_d).
+    y = moving_state()
+    expected = sim.plant.derivative(y, brake.torque(y[2:4], y[4:]), np.zeros(1))
+    np.testing.assert_allclose(f(0.0, y), expected, rtol=1e-12, atol=1e-12)
+
+
+# -- communication reflex ---------------------------------------------------------------
+
+def test_the_reflex_trips_after_more_than_max_consecutive_stale_periods():
+    reflex = CommunicationReflex(ReflexConfig(max_consecutive=5, window=100, max_share=1.0))
+    for k in range(20):
+        assert reflex.period(False, k * 1e-3) is None  # not armed before a fresh command
+    assert reflex.period(True, 0.02) is None
+    trips = [reflex.period(False, 0.021 + k * 1e-3) for k in range(6)]
+    assert trips[:5] == [None] * 5 and trips[5] is not None
+    trip = trips[5]
+    assert trip.consecutive == 6 and trip.stale_total == 6 and trip.periods_total == 7
+    assert trip.t == pytest.approx(0.026)
+    # Latched: more periods, fresh or not, trip nothing new until reset.
+    assert reflex.period(True, 0.03) is None and reflex.tripped is trip
+    reflex.reset()
+    assert reflex.tripped is None and not reflex.armed and reflex.stale_total == 0
+
+
+def test_the_reflex_trips_on_the_stale_share_over_a_full_window():
+    """Two periods of three stale: 2/3 > 0.5, but never 3 in a row."""
+    reflex = CommunicationReflex(ReflexConfig(max_consecutive=3, window=30, max_share=0.5))
+    trip = None
+    k = 0
+    while trip is None:
+        trip = reflex.period(k % 3 == 0, k * 1e-3)
+        k += 1
+        assert k < 100
+    assert 'reflex_max_share' in trip.reason and trip.window == 30
+    # The window filled at the 30th period with 20 stale ones (> 15).
+    assert k == 30 and trip.stale_in_window == 20
+
+
+def test_reflex_config_is_checked():
+    with pytest.raises(HvsaError, match='reflex_window'):
+        ReflexConfig(window=0)
+    with pytest.raises(HvsaError, match='reflex_max_share'):
+        ReflexConfig(max_share=1.5)
+
+
+# -- rate-limited log -------------------------------------------------------------------
+
+def test_a_burst_gives_one_line_now_and_one_with_its_count():
+    now = [0.0]
+    lines: list[str] = []
+    log = RateLimitedLog(lines.append, 1.0, clock=lambda: now[0])
+    for k in range(1000):  # 1 kHz for 1 s
+        now[0] = k * 1e-3
+        log(f'fault {k}')
+        log.tick()
+    assert lines == ['fault 0']
+    now[0] = 1.0
+    log.tick()
+    assert len(lines) == 2 and lines[1].startswith('999 more like it') and 'fault 999' in lines[1]
+    now[0] = 5.0
+    log('fault 1000')  # a new burst after a quiet spell: emitted at once, nothing pending
+    log.flush()
+    assert lines[2] == 'fault 1000' and len(lines) == 3 and log.total == 1001
