@@ -7,10 +7,15 @@
   ``--seconds`` (default 60), once with normal scheduling and once under SCHED_FIFO
   (``realtime_priority``; needs root or CAP_SYS_NICE); prints p50/p99/max of |period - 1 ms|
   and how old the commands it applied were, in control periods, for the whole run and
-  without its first second.
+  without its first second; the stale share (periods without a command at most
+  command_timeout old, which got the brake) and whether the communication reflex tripped.
+
+``--hogs N`` runs N busy loops (``sh -c 'while :; do :; done'``) during the runs, to measure
+under load; they are killed at the end. ``--normal-only`` skips the SCHED_FIFO run.
 
 Each run gets a ROS domain of its own (``--domain``, default 90) and LOCALHOST discovery.
-Usage: ``python benchmarks/bench_graph.py [lockstep|realtime|all] [--repeats 3] [--seconds 60]``
+Usage: ``python benchmarks/bench_graph.py [lockstep|realtime|all] [--repeats 3] [--seconds 60]
+[--hogs 2] [--normal-only]``
 """
 
 from __future__ import annotations
@@ -64,7 +69,7 @@ def run(mode: str, folder: Path, env: dict[str, str], duration: float | None,
                                             '--wait', '60'], env, folder / 'player.log')
     try:
         code = sim.wait(timeout=(duration or 6.0) * 20 + 120)
-        if code != 0:
+        if code != 0 and not (mode == 'realtime' and stats.exists()):
             raise RuntimeError(f'simulator exited {code}: {(folder / "sim.log").read_text()}')
     finally:
         for proc in (player, controller, sim):
@@ -83,7 +88,20 @@ def main() -> None:
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--seconds', type=float, default=60.0, help='realtime run length, s')
     parser.add_argument('--domain', type=int, default=90)
+    parser.add_argument('--hogs', type=int, default=0, help='busy loops running meanwhile')
+    parser.add_argument('--normal-only', action='store_true',
+                        help='realtime: skip the SCHED_FIFO run')
     args = parser.parse_args()
+    hogs = [subprocess.Popen(['sh', '-c', 'while :; do :; done']) for _ in range(args.hogs)]
+    try:
+        bench(args)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+
+
+def bench(args: argparse.Namespace) -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
     with tempfile.TemporaryDirectory() as tmp:
@@ -99,11 +117,13 @@ def main() -> None:
             print(f'lockstep, 1 ms control / 0.1 ms integration, paper-000 study (I&I): median '
                   f'real-time factor {statistics.median(rtfs):.2f} over {len(rtfs)} runs')
         if args.what in ('realtime', 'all'):
-            for priority in (0, 50):
+            for priority in (0,) if args.normal_only else (0, 50):
                 time.sleep(1.0)
                 stats = run('realtime', folder, env, args.seconds, priority)
                 label = 'normal scheduling' if not priority else (
                     f'SCHED_FIFO {priority} (simulator) / {priority - 1} (controller)')
+                if args.hogs:
+                    label += f', {args.hogs} busy loop(s)'
                 for suffix, what in (('', 'whole run'), ('_after_warmup', 'after the first 1 s')):
                     print(f'realtime at 1 kHz, {args.seconds:g} s, {label}, {what} '
                           f'({stats["ticks" + suffix]} ticks): |period - 1 ms| median '
@@ -112,7 +132,14 @@ def main() -> None:
                           f'{stats["jitter_max_s" + suffix] * 1e3:.3f} ms; command age p99 '
                           f'{stats["command_age_p99_periods" + suffix]} period(s), max '
                           f'{stats["command_age_max_periods" + suffix]}; stale periods '
-                          f'{stats["stale_periods" + suffix]}', flush=True)
+                          f'{stats["stale_periods" + suffix]} (share '
+                          f'{stats["stale_share" + suffix]:.4f})', flush=True)
+                trips = stats['reflex_trips']
+                print(f'  real-time factor {stats["real_time_factor"]:.3f}, '
+                      f'{stats["late_ticks"]} tick(s) more than a period late, '
+                      f'{stats["slipped_s"]:.3f} s slipped; communication reflex: '
+                      + (f'{len(trips)} trip(s), first at t = {trips[0]["t"]:.3f} s '
+                         f'({trips[0]["reason"]})' if trips else 'not tripped'), flush=True)
 
 
 if __name__ == '__main__':
