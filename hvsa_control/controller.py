@@ -3,7 +3,13 @@
 The offline runner and the ``hvsa_controller`` node both drive this class, so the same
 commands give the same references and the same motor commands. Input checking lives here:
 a refused setpoint raises :class:`~hvsa_control.errors.InputError`, is counted, and leaves the
-last valid reference in force.
+last valid reference in force. The bounds come from :mod:`hvsa_control.limits`, and every
+command goes through the output limiter (magnitude and rate) after the law, offline and on the
+graph alike.
+
+Setpoints can be applied two ways: ``set_*`` changes the reference at once (the offline
+runner), ``plan_*`` returns a changed copy of a given reference and touches nothing (the node's
+planner thread; the node swaps the copy in between two control cycles).
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ import numpy as np
 from hvsa_control.antagonistic import AntagonisticJointModel
 from hvsa_control.errors import InputError
 from hvsa_control.laws.base import Command, Law, MeasuredState
+from hvsa_control.limits import decaying_hold, InputLimits, OutputLimiter, OutputLimits
 from hvsa_control.reference import ReferenceGenerator, Waypoint
 from hvsa_control.trajectories import Reference
 
@@ -50,7 +57,7 @@ def reorder(names: Sequence[str], expected: Sequence[str], what: str) -> list[in
 
 
 class Controller:
-    """A control law with its references.
+    """A control law with its references, input bounds and output limiter.
 
     Args:
         law: the law (built with the controller's model).
@@ -59,18 +66,30 @@ class Controller:
         initial_position: link position held before any trajectory, rad.
         pretension_ramp: default ramp time of a pretension change, s.
         torque_time_constant: default filter time constant of external-torque steps, s.
+        limits: input bounds (default: derived from the model).
+        output_limits: command bounds (default: derived from ``limits``).
+        first_period: s; if given, the first command is rate limited against zero torque over
+            this long (see :class:`~hvsa_control.limits.OutputLimiter`).
     """
 
     def __init__(self, law: Law, model: AntagonisticJointModel, joint_names: Sequence[str],
                  initial_position: FloatArray, pretension_ramp: float = 1.0,
-                 torque_time_constant: float = 0.0) -> None:
+                 torque_time_constant: float = 0.0, limits: InputLimits | None = None,
+                 output_limits: OutputLimits | None = None,
+                 first_period: float | None = None) -> None:
         self.law = law
         self.model = model
         self.joint_names = list(joint_names)
-        self.reference = ReferenceGenerator(model, initial_position)
+        self.limits = limits or InputLimits.from_model(model)
+        self.reference = ReferenceGenerator(model, initial_position,
+                                            max_force=self.limits.force_bound)
         self.pretension_ramp = pretension_ramp
         self.torque_time_constant = torque_time_constant
         self.counters = InputCounters()
+        self.output = OutputLimiter(output_limits or OutputLimits.from_inputs(self.limits),
+                                    first_period)
+        self._hold_since: float | None = None
+        self._hold_start = self.output.last
 
     def _apply(self, kind: str, action) -> None:  # type: ignore[no-untyped-def]
         try:
@@ -80,41 +99,104 @@ class Controller:
             raise
         self.counters.count(kind, True)
 
-    def set_trajectory(self, now: float, start: float, names: Sequence[str],
-                       waypoints: Sequence[Waypoint]) -> None:
-        """A trajectory starting at ``max(start, now)`` (s) through the waypoints.
+    # -- planning: a changed copy of a reference, nothing else touched -------------------
+
+    def plan_trajectory(self, base: ReferenceGenerator, now: float, start: float,
+                        names: Sequence[str], waypoints: Sequence[Waypoint],
+                        prune_before: float | None = None) -> ReferenceGenerator:
+        """``base`` with a trajectory from ``max(start, now)`` (s) through the waypoints.
 
         Waypoint vectors are given in the order of ``names`` and reordered to the model's.
+
+        Raises:
+            InputError: naming the value and the bound it breaks; ``base`` is unchanged.
         """
+        self.limits.check_trajectory(len(waypoints), waypoints[-1].time if waypoints else None)
+        order = reorder(names, self.joint_names, 'trajectory joint')
+        ordered = [Waypoint(w.time, _pick(w.position, order),
+                            _pick_optional(w.velocity, order),
+                            _pick_optional(w.acceleration, order)) for w in waypoints]
+        new = base.copy(prune_before)
+        new.set_trajectory(max(start, now), ordered, check_from=now)
+        return new
+
+    def plan_pretension(self, base: ReferenceGenerator, now: float, value: Sequence[float],
+                        ramp: float | None = None,
+                        prune_before: float | None = None) -> ReferenceGenerator:
+        """``base`` with the pretension ramped to ``value`` (N m) from ``now`` (s)."""
+        self.limits.check_pretension(self.model, value)
+        new = base.copy(prune_before)
+        new.set_pretension(now, self.pretension_ramp if ramp is None else ramp, value)
+        return new
+
+    def plan_external_torque(self, base: ReferenceGenerator, now: float, start: float,
+                             names: Sequence[str], value: Sequence[float],
+                             time_constant: float | None = None,
+                             prune_before: float | None = None) -> ReferenceGenerator:
+        """``base`` with the external-torque estimate stepped to ``value`` (N m) at
+        ``max(start, now)`` (s)."""
+        order = reorder(names, self.joint_names, 'external torque joint')
+        picked = _pick(value, order)
+        self.limits.check_external_torque(self.model, picked)
+        new = base.copy(prune_before)
+        new.set_external_torque(max(start, now), self.torque_time_constant
+                                if time_constant is None else time_constant, picked)
+        return new
+
+    # -- applying at once (offline) ------------------------------------------------------
+
+    def set_trajectory(self, now: float, start: float, names: Sequence[str],
+                       waypoints: Sequence[Waypoint]) -> None:
+        """A trajectory starting at ``max(start, now)`` (s) through the waypoints."""
         def action() -> None:
-            order = reorder(names, self.joint_names, 'trajectory joint')
-            ordered = [Waypoint(w.time, _pick(w.position, order),
-                                _pick_optional(w.velocity, order),
-                                _pick_optional(w.acceleration, order)) for w in waypoints]
-            self.reference.set_trajectory(max(start, now), ordered, check_from=now)
+            self.reference = self.plan_trajectory(self.reference, now, start, names,
+                                                  waypoints)
         self._apply('trajectory', action)
 
     def set_pretension(self, now: float, value: Sequence[float],
                        ramp: float | None = None) -> None:
         """Ramp the pretension to ``value`` (N m) from ``now`` (s)."""
-        self._apply('pretension', lambda: self.reference.set_pretension(
-            now, self.pretension_ramp if ramp is None else ramp, value))
+        def action() -> None:
+            self.reference = self.plan_pretension(self.reference, now, value, ramp)
+        self._apply('pretension', action)
 
     def set_external_torque(self, now: float, start: float, names: Sequence[str],
                             value: Sequence[float], time_constant: float | None = None) -> None:
         """Step the external-torque estimate (N m) at ``max(start, now)`` (s)."""
         def action() -> None:
-            order = reorder(names, self.joint_names, 'external torque joint')
-            self.reference.set_external_torque(
-                max(start, now), self.torque_time_constant if time_constant is None
-                else time_constant, _pick(value, order))
+            self.reference = self.plan_external_torque(self.reference, now, start, names,
+                                                       value, time_constant)
         self._apply('external_torque', action)
+
+    # -- control -------------------------------------------------------------------------
 
     def compute(self, t: float, state: MeasuredState, diagnostics: bool = True
                 ) -> tuple[Command, Reference]:
-        """The law's command at time t (s) and the reference it used."""
+        """The limited command at time t (s) and the reference it used.
+
+        Raises:
+            LawDomainError: the law cannot handle the state (no command: nothing is limited).
+        """
         reference = self.reference.evaluate(t)
-        return self.law.compute(t, state, reference, diagnostics), reference
+        command = self.law.compute(t, state, reference, diagnostics)
+        return Command(self.output.apply(t, command.u), command.diagnostics), reference
+
+    def hold(self, t: float, since: float, decay_time: float) -> FloatArray:
+        """The command at time t (s) while no valid state came since ``since`` (s).
+
+        The last command decays to the safe floor (zero torque: these laws have no gravity
+        term) with time constant ``decay_time`` (s), through the output limiter.
+        """
+        floor = np.zeros_like(self.output.last)
+        held = decaying_hold(self._hold_from(since), floor, t - since, decay_time)
+        return self.output.apply(t, held)
+
+    def _hold_from(self, since: float) -> FloatArray:
+        """The command the hold that began at ``since`` decays from (the last one before)."""
+        if self._hold_since != since:
+            self._hold_since = since
+            self._hold_start = self.output.last.copy()
+        return self._hold_start
 
 
 def _pick_optional(values: object, order: list[int]) -> FloatArray | None:

@@ -72,14 +72,19 @@ class Waypoint:
 
 
 class _Segment:
-    """Degree-9 polynomial on [t0, t1] matching 5 derivatives at both ends."""
+    """Degree-9 polynomial on [t0, t1] matching 5 derivatives at both ends.
 
-    __slots__ = ('t0', 't1', '_inv_duration', '_table')
+    Immutable once built: a reference shared between the control loop and a planner is never
+    changed under the loop; :meth:`truncated` gives a shorter copy instead.
+    """
+
+    __slots__ = ('t0', 't1', 'end', '_inv_duration', '_table')
 
     def __init__(self, t0: float, t1: float, start: FloatArray, end: FloatArray) -> None:
         # start, end: (5, n) value and derivatives in physical time.
         self.t0 = t0
         self.t1 = t1
+        self.end = end  # held after t1 when nothing follows directly
         duration = t1 - t0
         self._inv_duration = 1.0 / duration
         scale = duration ** np.arange(MOVE_ORDER + 1)[:, None]
@@ -88,6 +93,14 @@ class _Segment:
         inv_scale = (1.0 / duration) ** np.arange(MOVE_ORDER + 1)
         # table[k, :, i] multiplies u^i in the k-th time derivative.
         self._table = np.einsum('kji,jn->kni', _DERIV, coeffs) * inv_scale[:, None, None]
+
+    def truncated(self, t1: float) -> _Segment:
+        """The same polynomial ending at ``t1`` (a new trajectory takes over there)."""
+        copy = _Segment.__new__(_Segment)
+        copy.t0, copy.t1, copy._inv_duration, copy._table = (
+            self.t0, t1, self._inv_duration, self._table)
+        copy.end = self.end
+        return copy
 
     def evaluate(self, t: float, out: FloatArray) -> None:
         u = (t - self.t0) * self._inv_duration
@@ -130,21 +143,68 @@ class LinkTrajectory:
         elif t < segments[0].t0:
             out[...] = self._initial
         else:
-            segments[bisect.bisect_right(self._starts, t) - 1].evaluate(t, out)
+            segment = segments[bisect.bisect_right(self._starts, t) - 1]
+            if t < segment.t1:
+                segment.evaluate(t, out)
+            else:  # a pause between a trajectory's end and a later one's start: hold
+                out[...] = segment.end
         return out
 
     def evaluate_many(self, t: FloatArray) -> FloatArray:
-        """The reference at many times, shape (5, n, len(t))."""
-        t = np.asarray(t, dtype=float)
+        """The reference at many times, shape (5, n, len(t)).
+
+        The times are sorted once and each segment evaluates its own contiguous run of them, so
+        the cost grows with the number of times plus the number of segments, not their product.
+        """
+        t = np.asarray(t, dtype=float).reshape(-1)
         out = np.empty((MOVE_ORDER + 1, self.n, t.size))
-        out[...] = self._initial[:, :, None]
-        if self._segments:
-            out[:, :, t >= self._segments[-1].t1] = self._rest[:, :, None]
-            for segment in self._segments:
-                inside = (t >= segment.t0) & (t < segment.t1)
-                if inside.any():
-                    out[:, :, inside] = segment.evaluate_many(t[inside])
+        segments = self._segments
+        if not segments:
+            out[...] = self._rest[:, :, None]
+            return out
+        order = np.argsort(t, kind='stable')
+        ts = t[order]
+        result = np.empty_like(out)
+        result[...] = self._initial[:, :, None]
+        index = np.searchsorted(np.asarray(self._starts), ts, side='right') - 1
+        last_end = segments[-1].t1
+        found, first = np.unique(index, return_index=True)
+        bounds = list(first) + [ts.size]
+        for j, i in enumerate(found):
+            if i < 0:
+                continue
+            lo, hi = int(bounds[j]), int(bounds[j + 1])
+            segment = segments[int(i)]
+            inside = lo + int(np.searchsorted(ts[lo:hi], segment.t1, side='left'))
+            if inside > lo:
+                result[:, :, lo:inside] = segment.evaluate_many(ts[lo:inside])
+            if hi > inside:
+                result[:, :, inside:hi] = segment.end[:, :, None]
+        result[:, :, ts >= last_end] = self._rest[:, :, None]
+        out[:, :, order] = result
         return out
+
+    def copy(self) -> LinkTrajectory:
+        """A trajectory that :meth:`set` can change without touching this one."""
+        new = LinkTrajectory.__new__(LinkTrajectory)
+        new.n = self.n
+        new._segments = list(self._segments)
+        new._starts = list(self._starts)
+        new._initial = self._initial
+        new._rest = self._rest
+        return new
+
+    def prune(self, before: float) -> None:
+        """Forget segments that end at or before ``before`` (s); the reference from then on is
+        unchanged (a forgotten segment's end is what is held before the first one kept)."""
+        keep = 0
+        while keep < len(self._segments) and self._segments[keep].t1 <= before:
+            keep += 1
+        if keep:
+            if keep < len(self._segments):
+                self._initial = self._segments[keep - 1].end
+            self._segments = self._segments[keep:]
+            self._starts = self._starts[keep:]
 
     def set(self, start: float, waypoints: Sequence[Waypoint]) -> None:
         """Replace the trajectory from ``start`` (s) on with one through ``waypoints``.
@@ -173,25 +233,13 @@ class LinkTrajectory:
             states.append(state)
         kept = self._segments[:bisect.bisect_left(self._starts, start)]
         if kept and kept[-1].t1 > start:
-            kept[-1].t1 = start  # the running segment ends where the new one begins
+            kept[-1] = kept[-1].truncated(start)  # the running one ends where the new begins
         kept += [_Segment(knot_times[i], knot_times[i + 1], states[i], states[i + 1])
                  for i in range(len(waypoints))]
         self._segments = kept
         self._starts = [s.t0 for s in kept]
         self._rest = np.zeros((MOVE_ORDER + 1, self.n))
         self._rest[0] = states[-1][0]
-
-    def snapshot(self) -> tuple[object, ...]:
-        """Everything :meth:`set` changes, for :meth:`restore`."""
-        return (list(self._segments), [s.t1 for s in self._segments], self._rest.copy())
-
-    def restore(self, saved: tuple[object, ...]) -> None:
-        segments, ends, rest = saved
-        for segment, t1 in zip(segments, ends):  # type: ignore[call-overload]
-            segment.t1 = t1
-        self._segments = list(segments)  # type: ignore[call-overload]
-        self._starts = [s.t0 for s in self._segments]
-        self._rest = rest  # type: ignore[assignment]
 
     def move_to(self, start: float, duration: float, goal: Sequence[float]) -> None:
         """Rest-to-rest move to ``goal`` (rad) over ``duration`` seconds from ``start``."""
@@ -249,20 +297,55 @@ class ReferenceGenerator:
     """Link trajectory, pretension and external-torque estimate, evaluated together.
 
     Commands are checked before they take effect; a refused command raises InputError and
-    leaves the previous reference in force.
+    leaves the previous reference in force. :meth:`copy` gives a generator that can be changed
+    (e.g. by a planner thread) while this one keeps being evaluated: before the time a command
+    takes effect, the changed copy gives bit for bit the same reference as this one.
 
     Args:
         model: the controller's model (sizes and the pulling check).
         initial_position: link position held before any trajectory, rad.
+        max_force: largest nominal tendon force a command may need, N m per tendon (None: no
+            upper bound); see :mod:`hvsa_control.limits`.
     """
 
-    def __init__(self, model: AntagonisticJointModel, initial_position: FloatArray) -> None:
+    #: A channel with more segments than this folds those that ended into its initial value
+    #: when copied with ``prune_before`` (bounds the per-cycle cost of a long run).
+    FOLD_SEGMENTS = 32
+
+    def __init__(self, model: AntagonisticJointModel, initial_position: FloatArray,
+                 max_force: FloatArray | None = None) -> None:
         self.model = model
+        self.max_force = None if max_force is None else np.asarray(max_force, dtype=float)
         self.link = LinkTrajectory(np.asarray(initial_position, dtype=float))
         self.pretension = Channel(np.zeros(model.n_pretension), 2)
         self.external_torque = Channel(np.zeros(model.n_joints), 1)
-        self._ref = Reference(np.zeros((MOVE_ORDER + 1, model.n_joints)),
-                              np.zeros((3, model.n_pretension)), np.zeros((2, model.n_joints)))
+        self._ref = self._new_reference()
+
+    def _new_reference(self) -> Reference:
+        model = self.model
+        return Reference(np.zeros((MOVE_ORDER + 1, model.n_joints)),
+                         np.zeros((3, model.n_pretension)), np.zeros((2, model.n_joints)))
+
+    def copy(self, prune_before: float | None = None) -> ReferenceGenerator:
+        """An independent generator with the same commands.
+
+        Args:
+            prune_before: if given (s), forget what only matters before this time (link
+                segments that ended; channel segments that ended, once a channel has more than
+                :attr:`FOLD_SEGMENTS`). Only a caller that never evaluates earlier times again
+                (the controller node while running) may pass it.
+        """
+        new = ReferenceGenerator.__new__(ReferenceGenerator)
+        new.model = self.model
+        new.max_force = self.max_force
+        new.link = self.link.copy()
+        new.pretension = _copy_channel(self.pretension, prune_before, self.FOLD_SEGMENTS)
+        new.external_torque = _copy_channel(self.external_torque, prune_before,
+                                            self.FOLD_SEGMENTS)
+        if prune_before is not None:
+            new.link.prune(prune_before)
+        new._ref = new._new_reference()
+        return new
 
     def evaluate(self, t: float) -> Reference:
         """The reference at t (s). The returned object is reused by the next call."""
@@ -275,10 +358,14 @@ class ReferenceGenerator:
     def set_trajectory(self, start: float, waypoints: Sequence[Waypoint],
                        check_from: float | None = None) -> None:
         """Replace the link trajectory from ``start`` (s); see :meth:`LinkTrajectory.set`."""
-        saved = self.link.snapshot()
-        self.link.set(start, waypoints)
-        self._commit_or_restore(check_from if check_from is not None else start,
-                                lambda: self.link.restore(saved))
+        saved = self.link
+        self.link = saved.copy()
+        try:
+            self.link.set(start, waypoints)
+            self.check_tendons_pull(check_from if check_from is not None else start)
+        except InputError:
+            self.link = saved
+            raise
 
     def set_pretension(self, start: float, ramp: float, value: Values) -> None:
         """Ramp the pretension w_n (N m) to ``value`` over ``ramp`` s from ``start`` (s)."""
@@ -325,11 +412,13 @@ class ReferenceGenerator:
 
     def check_tendons_pull(self, t_from: float, step: float = 5e-4,
                            max_samples: int = 200000) -> None:
-        """Refuse (InputError) a commanded future in which a tendon would have to push.
+        """Refuse (InputError) a commanded future in which a tendon would have to push, or
+        would need more than ``max_force``.
 
         The nominal tendon forces (:func:`nominal_tendon_forces`) are evaluated on a grid of
-        ``step`` seconds from ``t_from`` to the :meth:`horizon`, all at once (a few ms of CPU
-        for seconds of reference, so a setpoint does not stall a control loop).
+        ``step`` seconds from ``t_from`` to the :meth:`horizon` (at most ``max_samples``
+        points), all at once: a few ms of CPU for seconds of reference. The controller node
+        runs it in its planner thread, never on the control path.
         """
         end = max(self.horizon(), t_from)
         count = min(max_samples, int(math.ceil((end - t_from) / step)) + 1)
@@ -338,14 +427,45 @@ class ReferenceGenerator:
         accel = self.link.evaluate_many(t)[2]                      # (n, K)
         tau = self.external_torque.evaluate_many(t)[0]             # (n, K)
         pretension = self.pretension.evaluate_many(t)[0]           # (p, K)
-        f_star = (model.coupling_pinv @ (model.link_inertia @ accel - tau)
-                  - model.nullspace @ pretension)                  # (m, K)
+        with np.errstate(all='ignore'):
+            f_star = (model.coupling_pinv @ (model.link_inertia @ accel - tau)
+                      - model.nullspace @ pretension)              # (m, K)
+        if not np.isfinite(f_star).all():
+            bad = int(np.argmin(np.isfinite(f_star).all(axis=0)))
+            raise InputError(f'at t = {t[bad]:.4f} s the reference needs non-finite tendon '
+                             f'forces {f_star[:, bad].tolist()} N m; command a smaller or '
+                             'slower motion')
         worst = int(np.argmin(f_star.min(axis=0)))
         if f_star[:, worst].min() < -1e-9:
             raise InputError(
                 f'at t = {t[worst]:.4f} s the reference needs tendon forces '
                 f'{np.round(f_star[:, worst], 6).tolist()} N m; a tendon would push. Raise the '
                 'pretension first, or command a slower motion or a smaller torque.')
+        if self.max_force is not None:
+            excess = f_star - self.max_force[:, None]
+            worst = int(np.argmax(excess.max(axis=0)))
+            if excess[:, worst].max() > 0.0:
+                raise InputError(
+                    f'at t = {t[worst]:.4f} s the reference needs tendon forces '
+                    f'{f_star[:, worst].tolist()} N m, above the bound '
+                    f'{self.max_force.tolist()} N m (max_tendon_force, '
+                    'hvsa_control.limits); command a slower motion, a smaller torque or a '
+                    'lower pretension.')
+
+
+def _copy_channel(channel: Channel, prune_before: float | None, fold: int) -> Channel:
+    """A channel with the same segments (shared: they are immutable) and caches of its own."""
+    initial = channel.initial.copy()
+    segments = list(channel.segments)
+    if prune_before is not None and len(segments) > fold:
+        kept = []
+        for segment in segments:
+            if segment.t0 < prune_before and segment.settled(prune_before):
+                initial = initial + segment.delta
+            else:
+                kept.append(segment)
+        segments = kept
+    return Channel(initial, channel.order, segments)
 
 
 def _checked_vector(name: str, value: Values, size: int) -> FloatArray:
