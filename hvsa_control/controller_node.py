@@ -3,9 +3,13 @@
 Subscribes (relative names; QoS in :mod:`hvsa_control.ros_io`):
 
 * ``link/joint_states`` and ``motor/joint_states``: the law runs once both have arrived with the
-  same stamp, and its command carries that stamp;
+  same stamp, and its command carries that stamp. A state is used only if its stamp moves
+  forward and lies within ``limits.state_stamp_window`` of the node's clock (simulated time with
+  ``use_sim_time``, else the wall clock), and only while each state topic has one publisher
+  (checked every ``publisher_check_period``); a refused state gets no command, is counted, and
+  is reported on ``controller/refusals`` (one message per burst, with a count);
 * ``trajectory`` (trajectory_msgs/JointTrajectory): desired link positions. header.stamp is the
-  start (zero or past: now); points need positions, strictly increasing time_from_start,
+  start (zero: now); points need positions, strictly increasing time_from_start,
   optional velocities / accelerations, and must end at rest. The reference is a C^4 spline that
   leaves from the current reference without a jump (:mod:`hvsa_control.reference`);
 * ``pretension`` (std_msgs/Float64MultiArray, one value per null-space direction: one for the
@@ -14,38 +18,64 @@ Subscribes (relative names; QoS in :mod:`hvsa_control.ros_io`):
   external-torque estimate for laws that use it, filtered with
   ``external_torque_time_constant``.
 
+Setpoints are planned and checked in a planner thread, never on the control path: the callback
+only counts the message against ``limits.setpoint_rate`` / ``limits.setpoint_burst`` (excess
+ones are dropped and counted) and queues it. A setpoint takes effect at a defined time,
+``max(stamp, now)`` for one that arrived before the first state and ``max(stamp, now +
+limits.setpoint_lead)`` once the loop runs (now: the time of the last state answered). The
+finished plan is swapped in between two control cycles; since a plan changes the reference only
+from that time on, the commands are the same bit for bit as when the setpoint is applied at
+once (the offline runner). The first cycle waits for the plans of setpoints that came before
+it; later, a plan not ready when the loop reaches its start is refused (stamp it later). Every
+bound is in :mod:`hvsa_control.limits`, derived from the model; each refusal names the value
+and the bound.
+
 Publishes ``motor/torque_command`` for every state, and ``reference`` and
-``controller/diagnostics`` every ``diagnostics_period``. The diagnostics carry the law's named
-values plus the input counters (``refused_inputs``, ``refused_states``, ``saturated``). Each
-refused setpoint also goes out as a std_msgs/String on ``controller/refusals`` with its reason
+``controller/diagnostics`` every ``diagnostics_period``. The command is limited after the law
+(``torque_limit``, ``torque_rate_limit``). The diagnostics carry the law's named values plus the
+counters ``refused_inputs``, ``refused_states``, ``saturated``, ``rate_limited``,
+``dropped_setpoints``, ``stale`` (hold commands sent) and ``state_publishers``. Each refused
+setpoint also goes out as a std_msgs/String on ``controller/refusals`` with its reason
 (``hvsa_cmd`` reports it).
 
-Every input is checked before use (names and sizes against the configured robot, finite
-values, increasing times, a pretension and motion that keep the tendons pulling); a refused
-one is logged with its reason and counted, and the last valid reference stays in force. With
-``use_sim_time`` the node commands nothing until simulated time has started (a /clock message
-arrived).
+Stale state: when the node's clock is ``stale_periods`` control periods past the last valid
+state, the node holds the last command decaying to zero torque (time constant
+``stale_decay_time``), stamped with its clock, reports it, and leaves the hold on the next
+valid state. With ``use_sim_time`` the clock stands still while a lockstep simulator waits, so
+a lockstep run never holds. The node commands nothing until simulated time has started (a
+/clock message arrived).
 
 Parameters: ``scenario`` and ``law`` (read-only) select the robot, the controller model and the
-law; ``gains.<name>`` hold the law's gains (scalar, diagonal or row-major matrix as a double
-array) and may change at runtime, unless the new law would be invalid or would change the
-motor torque at the current state by more than ``max_gain_change_jump`` N m at once.
+law; ``gains.<name>`` hold the law's gains (a double for a scalar gain, or a double array:
+diagonal or row-major matrix; bools for switches) and may change at runtime, unless the new law
+would be invalid or would change the motor torque at the last valid state by more than
+``max_gain_change_jump`` N m at once. ``limits.*``, ``torque_limit``, ``torque_rate_limit`` and
+the stale-state parameters are read-only.
 
 Exit codes: 0 on shutdown, 2 when a parameter or the scenario is refused (nothing starts).
 """
 
 from __future__ import annotations
 
+from collections import deque
 import dataclasses
+from dataclasses import dataclass
+import math
+import queue
 import sys
+import threading
+import time
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -53,12 +83,27 @@ from trajectory_msgs.msg import JointTrajectory
 
 from hvsa_control import topics
 from hvsa_control.clock import nanoseconds, seconds
+from hvsa_control.controller import Controller
 from hvsa_control.errors import ConfigError, HvsaError, InputError, LawDomainError
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import MeasuredState
-from hvsa_control.reference import Waypoint
-from hvsa_control.ros_io import CLOCK, declare, float_range, joint_state, make_executor
-from hvsa_control.ros_io import NameOrder, set_fifo_priority, SETPOINT, stamp_ns, STREAM
+from hvsa_control.limits import BurstReport, InputLimits, OutputLimits, RateGate
+from hvsa_control.reference import ReferenceGenerator, Waypoint
+from hvsa_control.ros_io import CLOCK, declare, float_range, int_range, joint_state
+from hvsa_control.ros_io import make_executor, NameOrder, set_fifo_priority, SETPOINT, stamp_ns
+from hvsa_control.ros_io import STREAM
+
+#: Parameter types a numeric gain may have, and a switch.
+_NUMERIC = (Parameter.Type.DOUBLE, Parameter.Type.INTEGER, Parameter.Type.DOUBLE_ARRAY,
+            Parameter.Type.INTEGER_ARRAY)
+_SWITCH = (Parameter.Type.BOOL,)
+#: Counters appended to the law's diagnostics.
+COUNTERS = ('refused_inputs', 'refused_states', 'saturated', 'rate_limited',
+            'dropped_setpoints', 'stale', 'state_publishers')
+#: Wall seconds between reports of one kind of repeated event (refused states, drops).
+REPORT_INTERVAL = 1.0
+#: How long the first control cycle may wait for the plans of earlier setpoints, wall s.
+FIRST_CYCLE_WAIT = 30.0
 
 
 def _gain_value(value: Any) -> Any:
@@ -68,11 +113,22 @@ def _gain_value(value: Any) -> Any:
     return [float(v) for v in np.asarray(value, dtype=float).reshape(-1)]
 
 
+def _check_gain_type(name: str, kind: Parameter.Type, switch: bool, value: Any) -> None:
+    """Refuse (HvsaError) a gain parameter of the wrong type, saying which types fit."""
+    allowed = _SWITCH if switch else _NUMERIC
+    if kind in allowed:
+        return
+    want = ('a bool' if switch else 'a double (scalar gain, or a diagonal with equal entries) '
+            'or a double array (diagonal, or row-major matrix)')
+    raise HvsaError(f'{name}: got {kind.name.lower()} {value!r}; give {want}')
+
+
 def _gain_from_param(value: Any, size: int) -> Any:
-    """Back from a flat array: 1 -> scalar, size -> diagonal, size^2 -> row-major matrix."""
+    """Back from a parameter: a number or 1 entry -> scalar, size -> diagonal, size^2 ->
+    row-major matrix."""
     if isinstance(value, bool):
         return value
-    arr = np.asarray(value, dtype=float)
+    arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.size == size * size and size > 1:
         return arr.reshape(size, size).tolist()
     if arr.size == 1:
@@ -80,11 +136,32 @@ def _gain_from_param(value: Any, size: int) -> Any:
     return arr.tolist()
 
 
+@dataclass
+class _Job:
+    """A setpoint waiting for the planner: the message and what held when it came."""
+
+    kind: str                 # 'trajectory', 'pretension' or 'external_torque'
+    message: Any              # JointTrajectory (or its bytes), Float64MultiArray, JointState
+    now: float                # s, time of the last state answered when it came
+    running: bool             # the control loop had started
+    lead: float               # s, limits.setpoint_lead
+    setting: float            # s, pretension ramp or torque time constant at arrival
+
+
+@dataclass
+class _Report:
+    """What the planner did with a job, for the executor thread to log, count and publish."""
+
+    kind: str
+    accepted: bool
+    text: str
+
+
 class ControllerNode(Node):
     """The controller node. Raises HvsaError (exit 2) on a refused configuration."""
 
-    def __init__(self) -> None:
-        super().__init__(topics.CONTROLLER_NODE)
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(topics.CONTROLLER_NODE, **kwargs)
         name = self._declare('scenario', 'antagonistic_ii',
                              'shipped scenario name or path of a scenario file', read_only=True)
         base = _load(name)
@@ -94,15 +171,26 @@ class ControllerNode(Node):
         gains = dict(base.controller.gains) if law_name == base.controller.law else {}
         defaults = {f.name: gains.get(f.name, f.default)
                     for f in dataclasses.fields(self.entry.gains_type)}
+        self.switches = {key for key, value in defaults.items() if isinstance(value, bool)}
         self.gain_params: dict[str, Any] = {}
         for key, default in defaults.items():
-            self.gain_params[key] = self._declare(
-                f'gains.{key}', _gain_value(default),
-                f'gain {key} of law {law_name} (scalar, diagonal or row-major matrix)')
+            self.gain_params[key] = self._declare_gain(key, default, law_name)
         self.scenario = base
         self.model = base.controller_model()
-        self.controller = base.build_controller(with_timeline=False)
-        self.controller.law = self._build_law(self.gain_params)
+        limits = self._declare_limits()
+        torque_max = self._declare(
+            'torque_limit', 0.0, 'N m; |command| per motor is clipped to this (0: the bound '
+            'derived from the model, 2 f_max; see hvsa_control.limits)', read_only=True,
+            limits=float_range(0.0, 1e9))
+        rate_max = self._declare(
+            'torque_rate_limit', 0.0, 'N m/s; |d command / dt| per motor is limited to this '
+            '(0: derived, u_max / 1 s)', read_only=True, limits=float_range(0.0, 1e12))
+        output = OutputLimits.from_inputs(limits, torque_max or None, rate_max or None)
+        plant = base.plant
+        self.controller = Controller(
+            self._build_law(self.gain_params), self.model, plant.joint_names,
+            plant.initial_state()[:len(plant.joint_names)], limits=limits,
+            output_limits=output, first_period=base.control_period)
         ramp = next((e.pretension.ramp for e in sorted(base.timeline, key=lambda e: e.at)
                      if e.pretension is not None), 1.0)
         tc = next((e.external_torque.time_constant for e in sorted(
@@ -113,12 +201,9 @@ class ControllerNode(Node):
         self.controller.torque_time_constant = self._declare(
             'external_torque_time_constant', tc, 's; filter of external-torque steps',
             limits=float_range(0.0, 10.0))
-        self.torque_limit = self._declare(
-            'torque_limit', 0.0, 'N m; |command| is clipped to this (0: no limit)',
-            limits=float_range(0.0, 1e5))
         self.max_jump = self._declare(
             'max_gain_change_jump', 1.0, 'N m; a gain change that moves the command by more '
-            'than this at the current state is refused', limits=float_range(0.0, 1e5))
+            'than this at the last valid state is refused', limits=float_range(0.0, 1e5))
         self.priority = self._declare(
             'realtime_priority', 0, 'SCHED_FIFO priority of the process (1-99; 0: normal '
             'scheduling); needs CAP_SYS_NICE or root', read_only=True)
@@ -128,9 +213,18 @@ class ControllerNode(Node):
                                's; period of reference and diagnostics', read_only=True,
                                limits=float_range(1e-6, 10.0))
         self.diag_period_ns = nanoseconds('diagnostics_period', period)
+        stale_periods = self._declare(
+            'stale_periods', 20, 'control periods without a valid state after which the '
+            'command is held, decaying', read_only=True, int_limits=int_range(1, 1000000))
+        self.stale_ns = int(stale_periods) * base.period_ns
+        self.decay_time = self._declare(
+            'stale_decay_time', 0.2, 's; time constant of the decay of the held command to '
+            'zero torque', read_only=True, limits=float_range(1e-4, 100.0))
+        check_period = self._declare(
+            'publisher_check_period', 1.0, 'wall s between checks that each state topic has '
+            'one publisher', read_only=True, limits=float_range(0.01, 3600.0))
         self.add_on_set_parameters_callback(self._on_set)
 
-        plant = base.plant
         self.link_order = NameOrder(plant.joint_names, 'link joint')
         self.motor_order = NameOrder(plant.motor_names, 'motor')
         self.joint_names, self.motor_names = list(plant.joint_names), list(plant.motor_names)
@@ -139,13 +233,40 @@ class ControllerNode(Node):
         # (two subscriptions), so a state is complete when both halves of one stamp are in.
         self.pending: dict[int, list[Any]] = {}
         self.last_ns = -1
+        #: The last state that passed validation (the gain-change guard measures here).
         self.last_state: MeasuredState | None = None
         self.now = 0.0
         self.refused_states = 0
-        self.saturated = 0
         self.faults = 0
+        self.holding = False
+        self.hold_commands = 0
+        self.hold_since = 0.0
+        self.plan_waits = 0
         self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self.clock_started = not self.use_sim_time
+
+        # Planner: setpoints go through a queue to a thread; finished references wait in
+        # _ready for the next cycle boundary. _cycle_t is the time of the cycle running or
+        # last run (-1 before the first); a plan commits only while it is before the plan's
+        # start, under _plan_lock, so a committed plan is always swapped in before that start.
+        self._plan_lock = threading.Lock()
+        self._idle = threading.Condition(self._plan_lock)
+        self._cycle_t = -1.0
+        self._planned: ReferenceGenerator = self.controller.reference
+        self._ready: ReferenceGenerator | None = None
+        self._queued = 0
+        self._jobs: queue.Queue[_Job | None] = queue.Queue(maxsize=limits.setpoint_burst)
+        self._reports: deque[_Report] = deque()
+        self.gates = {kind: RateGate(limits.setpoint_rate, limits.setpoint_burst)
+                      for kind in ('trajectory', 'pretension', 'external_torque')}
+        self.dropped = 0
+        self.state_report = BurstReport('state refused', REPORT_INTERVAL)
+        self.drop_report = BurstReport('setpoint dropped', REPORT_INTERVAL)
+        self.state_publishers = 1
+        self.state_sources: dict[str, list[str]] = {}
+        self._planner = threading.Thread(target=self._plan_loop, name='hvsa_planner',
+                                         daemon=True)
+        self._planner.start()
 
         self.pub_command = self.create_publisher(JointState, topics.TORQUE_COMMAND, STREAM)
         self.pub_reference = self.create_publisher(JointState, topics.REFERENCE, STREAM)
@@ -155,33 +276,95 @@ class ControllerNode(Node):
             self.link_order, 0, topics.LINK_STATE), STREAM)
         self.create_subscription(JointState, topics.MOTOR_STATE, self._state_handler(
             self.motor_order, 1, topics.MOTOR_STATE), STREAM)
+        # Raw: a long trajectory is deserialized by the planner, not on the control path.
         self.create_subscription(JointTrajectory, topics.TRAJECTORY, self._on_trajectory,
-                                 SETPOINT)
+                                 SETPOINT, raw=True)
         self.create_subscription(Float64MultiArray, topics.PRETENSION, self._on_pretension,
                                  SETPOINT)
         self.create_subscription(JointState, topics.EXTERNAL_TORQUE, self._on_torque, SETPOINT)
         if self.use_sim_time:
             self.create_subscription(Clock, '/clock', self._on_clock, CLOCK)
-        self.diag_names = list(self.controller.law.diagnostic_names) + [
-            'refused_inputs', 'refused_states', 'saturated']
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.02, self._drain_reports, clock=steady)
+        self.create_timer(check_period, self._check_publishers, clock=steady)
+        # On the node's clock: with use_sim_time it stands still while a lockstep sim waits.
+        self.create_timer(max(seconds(self.stale_ns) / 2.0, 1e-3), self._check_stale)
+        self.diag_names = list(self.controller.law.diagnostic_names) + list(COUNTERS)
         self.get_logger().info(f'law {law_name} on {base.name} ({self.entry.summary}); '
                                f'use_sim_time {self.use_sim_time}')
+
+    def destroy_node(self) -> None:
+        """Stop the planner thread, then the node."""
+        self._jobs.put(None)
+        self._planner.join(timeout=5.0)
+        super().destroy_node()
 
     # -- configuration -------------------------------------------------------------------
 
     def _declare(self, name: str, default: Any, description: str, read_only: bool = False,
-                 limits: list[FloatingPointRange] | None = None) -> Any:
-        return declare(self, name, default, description, read_only, limits)
+                 limits: list[FloatingPointRange] | None = None,
+                 int_limits: list[IntegerRange] | None = None) -> Any:
+        return declare(self, name, default, description, read_only, limits, int_limits)
+
+    def _declare_gain(self, key: str, default: Any, law_name: str) -> Any:
+        """A gain parameter; a double, a double array (or a bool for a switch) are accepted."""
+        name = f'gains.{key}'
+        descriptor = ParameterDescriptor(
+            description=f'gain {key} of law {law_name} (a double: scalar; a double array: '
+            'diagonal or row-major matrix)', dynamic_typing=True)
+        try:
+            param = self.declare_parameter(name, _gain_value(default), descriptor)
+        except Exception as exc:  # noqa: BLE001  (rclpy raises several types for bad values)
+            raise HvsaError(f'{name}: {exc}') from None
+        _check_gain_type(name, param.type_, key in self.switches, param.value)
+        return param.value
+
+    def _declare_limits(self) -> InputLimits:
+        """The input bounds: derived from the model, each overridable by a read-only
+        parameter (see :class:`hvsa_control.limits.InputLimits`)."""
+        derived = InputLimits.from_model(self.model)
+        stiffness = self._declare(
+            'limits.stiffness_range', derived.stiffness_range, 'largest over slack tendon '
+            'stiffness; bounds tendon forces to (R - 1) k_t', read_only=True,
+            limits=float_range(1.0 + 1e-9, 1e9))
+        specs = {
+            'stamp_window': ('s; setpoint stamps lie within now +- this (0: now)',
+                             float_range(1e-6, 1e9)),
+            'max_trajectory_points': ('points of one trajectory message', None),
+            'max_trajectory_duration': ('s; time_from_start of the last point',
+                                        float_range(1e-6, 1e9)),
+            'setpoint_rate': ('messages/s per setpoint topic (excess ones are dropped)',
+                              float_range(1e-3, 1e6)),
+            'setpoint_burst': ('messages per setpoint topic accepted at once', None),
+            'setpoint_lead': ('s; a setpoint that comes while running starts this much after '
+                              'now (time to plan it off the control path)',
+                              float_range(0.0, 60.0)),
+            'state_stamp_window': ('s; state stamps lie within the clock +- this',
+                                   float_range(1e-6, 1e9)),
+        }
+        values: dict[str, Any] = {}
+        for key, (description, limits) in specs.items():
+            default = getattr(derived, key)
+            if isinstance(default, int):
+                values[key] = self._declare(f'limits.{key}', default, description,
+                                            read_only=True, int_limits=int_range(1, 10**9))
+            else:
+                values[key] = self._declare(f'limits.{key}', float(default), description,
+                                            read_only=True, limits=limits)
+        try:
+            return InputLimits.from_model(self.model, stiffness, **values)
+        except ConfigError as exc:
+            raise HvsaError(f'limits.{exc}') from None
 
     def _build_law(self, params: dict[str, Any]) -> Any:
         n, m = self.model.n_joints, self.model.n_tendons
         sizes = {'kp': n, 'kd': n, 'kz1': m, 'kz2': m}
         if self.entry.name == 'motor_pd':
             sizes = {'kp': m, 'kd': m}
-        values = {k: _gain_from_param(v, sizes.get(k, 1)) for k, v in params.items()}
         try:
+            values = {k: _gain_from_param(v, sizes.get(k, 1)) for k, v in params.items()}
             return self.entry.factory(self.model, self.entry.gains_type(**values))
-        except (ConfigError, TypeError) as exc:
+        except (ConfigError, TypeError, ValueError) as exc:
             raise HvsaError(f'gains: {exc}') from None
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
@@ -189,6 +372,11 @@ class ControllerNode(Node):
         changed = False
         for p in params:
             if p.name.startswith('gains.'):
+                try:
+                    _check_gain_type(p.name, p.type_, p.name[len('gains.'):] in self.switches,
+                                     p.value)
+                except HvsaError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
                 gains[p.name[len('gains.'):]] = p.value
                 changed = True
         if changed:
@@ -197,10 +385,10 @@ class ControllerNode(Node):
             except HvsaError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             jump = self._command_jump(law)
-            if jump > self.max_jump:
+            if not jump <= self.max_jump:
                 return SetParametersResult(successful=False, reason=(
                     f'the new gains would change the motor torque by {jump:.3g} N m at once '
-                    f'at the current state (max_gain_change_jump = {self.max_jump} N m); '
+                    f'at the last valid state (max_gain_change_jump = {self.max_jump} N m); '
                     'change them in smaller steps'))
             self.gain_params = gains
             self.controller.law = law
@@ -210,13 +398,13 @@ class ControllerNode(Node):
                 self.controller.pretension_ramp = p.value
             elif p.name == 'external_torque_time_constant':
                 self.controller.torque_time_constant = p.value
-            elif p.name == 'torque_limit':
-                self.torque_limit = p.value
             elif p.name == 'max_gain_change_jump':
                 self.max_jump = p.value
         return SetParametersResult(successful=True)
 
     def _command_jump(self, law: Any) -> float:
+        """How far the new law moves the command at the last valid state, N m (inf if it
+        cannot compute one there)."""
         if self.last_state is None:
             return 0.0
         try:
@@ -225,7 +413,8 @@ class ControllerNode(Node):
             new = law.compute(self.now, self.last_state, ref, False).u
         except LawDomainError:
             return float('inf')
-        return float(np.max(np.abs(new - old)))
+        jump = float(np.max(np.abs(new - old)))
+        return jump if math.isfinite(jump) else float('inf')
 
     # -- inputs --------------------------------------------------------------------------
 
@@ -235,45 +424,183 @@ class ControllerNode(Node):
             f'far); the last valid reference stays: {exc}')
         self.pub_refusals.publish(String(data=f'{what}: {exc}'))
 
+    def _report(self, text: str | None, error: bool = False) -> None:
+        """Log a (rate-limited) report and send it on controller/refusals."""
+        if text is None:
+            return
+        if error:
+            self.get_logger().error(text)
+        else:
+            self.get_logger().warning(text)
+        self.pub_refusals.publish(String(data=text))
+
     def _on_clock(self, msg: Clock) -> None:
         self.clock_started = True
 
     def _start_time(self, stamp: Any) -> float:
         return seconds(stamp_ns(stamp))
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
-        try:
-            waypoints = []
-            for i, point in enumerate(msg.points):
-                waypoints.append(Waypoint(
-                    seconds(stamp_ns(point.time_from_start)), np.asarray(point.positions),
-                    np.asarray(point.velocities) if len(point.velocities) else None,
-                    np.asarray(point.accelerations) if len(point.accelerations) else None))
-                if not len(point.positions):
-                    raise InputError(f'point {i}: positions are required')
-            self.controller.set_trajectory(self.now, self._start_time(msg.header.stamp),
-                                           list(msg.joint_names), waypoints)
-        except InputError as exc:
-            self._refuse('trajectory', exc)
+    def _admit(self, kind: str, message: Any, setting: float = 0.0) -> None:
+        """Queue a setpoint for the planner, or drop it (rate, full queue) and count that."""
+        if not self.gates[kind].admit(time.monotonic()):
+            reason = (f'{kind} over limits.setpoint_rate = {self.gates[kind].rate} /s '
+                      f'(burst {int(self.gates[kind].burst)})')
+            self._drop(reason)
             return
-        self.get_logger().info(f'trajectory with {len(waypoints)} point(s) accepted, start '
-                               f't = {max(self._start_time(msg.header.stamp), self.now):.4f} s')
+        job = _Job(kind, message, self.now, self._cycle_t >= 0.0,
+                   self.controller.limits.setpoint_lead, setting)
+        with self._plan_lock:
+            self._queued += 1
+        try:
+            self._jobs.put_nowait(job)
+        except queue.Full:
+            with self._plan_lock:
+                self._queued -= 1
+                self._idle.notify_all()
+            self._drop(f'{kind}: the planner queue is full ({self._jobs.maxsize} waiting)')
+
+    def _drop(self, reason: str) -> None:
+        self.dropped += 1
+        self._report(self.drop_report.event(time.monotonic(), reason))
+
+    def _on_trajectory(self, msg: JointTrajectory | bytes) -> None:
+        self._admit('trajectory', msg)
 
     def _on_pretension(self, msg: Float64MultiArray) -> None:
-        try:
-            self.controller.set_pretension(self.now, list(msg.data))
-        except InputError as exc:
-            self._refuse('pretension', exc)
-            return
-        self.get_logger().info(f'pretension to {list(msg.data)} N m over '
-                               f'{self.controller.pretension_ramp} s from t = {self.now:.4f} s')
+        self._admit('pretension', msg, self.controller.pretension_ramp)
 
     def _on_torque(self, msg: JointState) -> None:
+        self._admit('external_torque', msg, self.controller.torque_time_constant)
+
+    # -- planner thread ------------------------------------------------------------------
+
+    def _plan_loop(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            try:
+                report = self._plan(job)
+            except Exception as exc:  # noqa: BLE001  (a malformed message must not stop it)
+                report = _Report(job.kind, False, f'malformed message ({type(exc).__name__}: '
+                                 f'{exc})')
+            self._reports.append(report)
+            with self._plan_lock:
+                self._queued -= 1
+                self._idle.notify_all()
+
+    def _plan(self, job: _Job) -> _Report:
+        """Plan one setpoint on the latest planned reference; commit it if still in time."""
+        controller = self.controller
+        limits = controller.limits
+        prune = job.now if job.running else None
+        earliest = job.now + job.lead if job.running else job.now
         try:
-            self.controller.set_external_torque(self.now, self._start_time(msg.header.stamp),
-                                                list(msg.name), list(msg.effort))
+            if job.kind == 'trajectory':
+                msg = job.message
+                if isinstance(msg, (bytes, bytearray)):
+                    msg = deserialize_message(bytes(msg), JointTrajectory)
+                stamp = self._start_time(msg.header.stamp)
+                limits.check_setpoint_stamp(stamp, job.now)
+                limits.check_trajectory(len(msg.points), None)
+                waypoints = _waypoints(msg)
+                start = max(stamp, earliest)
+                plan = controller.plan_trajectory(self._planned, job.now, start,
+                                                  list(msg.joint_names), waypoints, prune)
+                done = (f'trajectory with {len(waypoints)} point(s) accepted, start '
+                        f't = {start:.4f} s')
+            elif job.kind == 'pretension':
+                values = _values(job.message.data, 'pretension', self.model.n_pretension)
+                start = earliest
+                plan = controller.plan_pretension(self._planned, start, values, job.setting,
+                                                  prune)
+                done = (f'pretension to {values} N m over {job.setting} s from '
+                        f't = {start:.4f} s')
+            else:
+                msg = job.message
+                stamp = self._start_time(msg.header.stamp)
+                limits.check_setpoint_stamp(stamp, job.now)
+                values = _values(msg.effort, 'external torque', self.n)
+                start = max(stamp, earliest)
+                plan = controller.plan_external_torque(
+                    self._planned, job.now, start, list(msg.name), values, job.setting, prune)
+                done = (f'external torque estimate to {values} N m at t = {start:.4f} s '
+                        f'(time constant {job.setting} s)')
         except InputError as exc:
-            self._refuse('external_torque', exc)
+            return _Report(job.kind, False, str(exc))
+        with self._plan_lock:
+            if self._cycle_t >= start:
+                return _Report(job.kind, False, (
+                    f'planning finished after its start t = {start:.6f} s (the control loop '
+                    f'was at t = {self._cycle_t:.6f} s); stamp it later or raise '
+                    f'limits.setpoint_lead = {job.lead} s'))
+            self._planned = plan
+            self._ready = plan
+        return _Report(job.kind, True, done)
+
+    def _drain_reports(self) -> None:
+        """Count, log and send what the planner did (executor thread)."""
+        while self._reports:
+            report = self._reports.popleft()
+            self.controller.counters.count(report.kind, report.accepted, report.text)
+            if report.accepted:
+                self.get_logger().info(report.text)
+            else:
+                self._refuse(report.kind, InputError(report.text))
+        now = time.monotonic()
+        self._report(self.state_report.flush(now))
+        self._report(self.drop_report.flush(now))
+
+    def _wait_for_planner(self) -> None:
+        """Before the first cycle: let the planner finish the setpoints that came first."""
+        with self._idle:
+            if self._queued:
+                self.plan_waits += 1
+                self._idle.wait_for(lambda: self._queued == 0, timeout=FIRST_CYCLE_WAIT)
+
+    # -- state checks ----------------------------------------------------------------------
+
+    def _check_publishers(self) -> None:
+        """A state topic with more than one publisher: its states are not trusted."""
+        most = 0
+        sources: dict[str, list[str]] = {}
+        for topic in (topics.LINK_STATE, topics.MOTOR_STATE):
+            name = self.resolve_topic_name(topic)
+            infos = self.get_publishers_info_by_topic(name)
+            sources[name] = sorted(
+                f'{i.node_namespace.rstrip("/")}/{i.node_name} (gid '
+                f'{bytes(i.endpoint_gid[:8]).hex()})' for i in infos)
+            most = max(most, len(infos))
+        if sources != self.state_sources:
+            crowded = {k: v for k, v in sources.items() if len(v) > 1}
+            if crowded:
+                self._report(f'state topics with more than one publisher: {crowded}; their '
+                             'states are refused until one publisher is left', error=True)
+            elif any(len(v) > 1 for v in self.state_sources.values()):
+                self._report(f'one publisher per state topic again: {sources}')
+        self.state_sources = sources
+        self.state_publishers = most
+
+    def _check_stale(self) -> None:
+        """No valid state for stale_periods control periods: hold the decaying command."""
+        if self._cycle_t < 0.0 or not self.clock_started:
+            return
+        clock_ns = self.get_clock().now().nanoseconds
+        if clock_ns - self.last_ns <= self.stale_ns:
+            return
+        t = seconds(clock_ns)
+        if not self.holding:
+            self.holding = True
+            self.hold_since = seconds(self.last_ns)
+            self._report(
+                f'state stale: no valid state since t = {self.hold_since:.6f} s (now '
+                f't = {t:.6f} s, more than stale_periods = {self.stale_ns * 1e-9:.6g} s); '
+                f'holding the last command, decaying to zero torque over {self.decay_time} s',
+                error=True)
+        u = self.controller.hold(t, self.hold_since, self.decay_time)
+        self.hold_commands += 1
+        self.pub_command.publish(joint_state(clock_ns, self.motor_names, effort=u))
+        self._publish_diagnostics(clock_ns, None)
 
     # -- control -------------------------------------------------------------------------
 
@@ -282,24 +609,28 @@ class ControllerNode(Node):
 
         def on_state(msg: JointState) -> None:
             try:
+                ns = stamp_ns(msg.header.stamp)
+                clock_ns = self.get_clock().now().nanoseconds if self.clock_started else ns
+                self.controller.limits.check_state_stamp(ns, clock_ns, self.last_ns)
+                if self.state_publishers > 1:
+                    raise InputError(f'{self.state_publishers} publishers on the state topics '
+                                     f'{self.state_sources}; states are trusted from one only')
                 index = order.index(msg.name)
                 half = (order.field(msg.position, index, 'position'),
                         order.field(msg.velocity, index, 'velocity'))
             except InputError as exc:
                 self._refuse_state(topic, exc)
                 return
-            self._half(stamp_ns(msg.header.stamp), which, half)
+            self._half(ns, which, half)
 
         return on_state
 
     def _refuse_state(self, what: str, exc: Exception) -> None:
         self.refused_states += 1
-        self.get_logger().warning(f'{what} refused ({self.refused_states} so far), no command '
-                                  f'for it: {exc}')
+        text = f'{what}: {exc}; no command for it'
+        self._report(self.state_report.event(time.monotonic(), text))
 
     def _half(self, ns: int, which: int, half: tuple[np.ndarray, np.ndarray]) -> None:
-        if ns <= self.last_ns:
-            return  # older than a state already answered
         halves = self.pending.setdefault(ns, [None, None])
         halves[which] = half
         if halves[1 - which] is None:
@@ -317,9 +648,20 @@ class ControllerNode(Node):
         if not self.clock_started:
             return  # simulated time has not started: command nothing
         t = seconds(ns)
+        if self._cycle_t < 0.0:
+            self._wait_for_planner()
+        with self._plan_lock:
+            self._cycle_t = t
+            ready, self._ready = self._ready, None
+        if ready is not None:
+            self.controller.reference = ready
         self.now = t
         state = MeasuredState(link[0], link[1], motor[0], motor[1])
         self.last_state = state
+        if self.holding:
+            self.holding = False
+            self._report(f'state fresh again at t = {t:.6f} s after {t - self.hold_since:.6f} '
+                         f's; {self.hold_commands} hold command(s) so far; control resumes')
         record = ns % self.diag_period_ns == 0
         try:
             command, reference = self.controller.compute(t, state, record)
@@ -327,18 +669,43 @@ class ControllerNode(Node):
             self.faults += 1
             self.get_logger().error(f'no command at t = {t:.6f} s: {exc}')
             return
-        u = command.u
-        if self.torque_limit > 0.0 and np.any(np.abs(u) > self.torque_limit):
-            self.saturated += 1
-            u = np.clip(u, -self.torque_limit, self.torque_limit)
-        self.pub_command.publish(joint_state(ns, self.motor_names, effort=u))
+        self.pub_command.publish(joint_state(ns, self.motor_names, effort=command.u))
         if record:
             self.pub_reference.publish(joint_state(ns, self.joint_names, reference.q[0],
                                                    reference.q[1], reference.q[2]))
-            counters = np.array([self.controller.counters.total_refused, self.refused_states,
-                                 self.saturated], dtype=float)
-            self.pub_diag.publish(joint_state(ns, self.diag_names, np.concatenate(
-                (command.diagnostics, counters))))
+            self._publish_diagnostics(ns, command.diagnostics)
+        if self._reports:
+            self._drain_reports()
+
+    def _publish_diagnostics(self, ns: int, values: np.ndarray | None) -> None:
+        law = values if values is not None else np.full(
+            len(self.controller.law.diagnostic_names), np.nan)
+        output = self.controller.output
+        counters = np.array([self.controller.counters.total_refused, self.refused_states,
+                             output.saturated, output.rate_limited, self.dropped,
+                             self.hold_commands, self.state_publishers], dtype=float)
+        self.pub_diag.publish(joint_state(ns, self.diag_names, np.concatenate((law, counters))))
+
+
+def _waypoints(msg: JointTrajectory) -> list[Waypoint]:
+    """The points of a trajectory message as waypoints (s, rad, rad/s, rad/s^2)."""
+    waypoints = []
+    for i, point in enumerate(msg.points):
+        if not len(point.positions):
+            raise InputError(f'point {i}: positions are required')
+        waypoints.append(Waypoint(
+            seconds(stamp_ns(point.time_from_start)), np.asarray(point.positions, dtype=float),
+            np.asarray(point.velocities, dtype=float) if len(point.velocities) else None,
+            np.asarray(point.accelerations, dtype=float) if len(point.accelerations)
+            else None))
+    return waypoints
+
+
+def _values(data: Any, what: str, size: int) -> list[float]:
+    """A short vector from a message field, refusing a wrong size before copying it."""
+    if len(data) != size:
+        raise InputError(f'{what} needs {size} value(s), got {len(data)}')
+    return [float(v) for v in data]
 
 
 def _load(name: str) -> Any:

@@ -104,7 +104,8 @@ class InputLimits:
     def force_bound(self) -> FloatArray:
         return np.asarray(self.max_tendon_force)
 
-    def check_pretension(self, model: AntagonisticJointModel, value: Sequence[float]) -> None:
+    def check_pretension(self, model: AntagonisticJointModel,
+                         value: Sequence[float] | FloatArray) -> None:
         """Refuse a pretension w_n (N m) whose tendon forces -N(P) w_n exceed f_max."""
         w = np.asarray(value, dtype=float).reshape(-1)
         if w.size != model.n_pretension or not np.isfinite(w).all():
@@ -117,7 +118,7 @@ class InputLimits:
                 f'with stiffness range R = {self.stiffness_range})')
 
     def check_external_torque(self, model: AntagonisticJointModel,
-                              value: Sequence[float]) -> None:
+                              value: Sequence[float] | FloatArray) -> None:
         """Refuse an external-torque estimate (N m) whose tendon forces P^+ tau exceed f_max."""
         tau = np.asarray(value, dtype=float).reshape(-1)
         if tau.size != model.n_joints or not np.isfinite(tau).all():
@@ -142,7 +143,7 @@ class InputLimits:
         """Refuse a setpoint stamped (s; 0 means now) outside now +- stamp_window."""
         if start != 0.0 and abs(start - now) > self.stamp_window:
             raise InputError(
-                f'stamp t = {start:.9g} s is {start - now:+.9g} s from the controller\'s time '
+                f'stamp t = {start:.9g} s is {start - now:+.9g} s from the time of the controller '
                 f't = {now:.9g} s; allowed: within stamp_window = {self.stamp_window} s (or 0 '
                 'for now). Stamp setpoints in the time base of the states')
 
@@ -154,7 +155,7 @@ class InputLimits:
         offset = (ns - clock_ns) * 1e-9
         if abs(offset) > self.state_stamp_window:
             raise InputError(
-                f'stamp t = {ns * 1e-9:.9f} s is {offset:+.6g} s from the controller\'s clock '
+                f'stamp t = {ns * 1e-9:.9f} s is {offset:+.6g} s from the clock of the controller '
                 f'(t = {clock_ns * 1e-9:.9f} s); allowed: within state_stamp_window = '
                 f'{self.state_stamp_window} s')
 

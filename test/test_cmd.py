@@ -459,7 +459,8 @@ def test_play_sends_the_timeline_before_start_and_in_simulated_time(
     env = ros_context.env()
     ns = ['-r', f'__ns:={NS}']
     lead = 0.05
-    with ros_process('hvsa_control.controller_node', '--ros-args', *ns, env=env,
+    with ros_process('hvsa_control.controller_node', '--ros-args', *ns,
+                     '-p', 'use_sim_time:=true', env=env,
                      log_path=tmp_path / 'controller.log') as controller, \
             ros_process('hvsa_sim.sim_node', '--ros-args', *ns, '-p', 'mode:=lockstep',
                         '-p', f'duration:={data["duration"]}',

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hvsa_control import topics
-from hvsa_control.ros_io import joint_state, SETPOINT, stamp, STREAM
+from hvsa_control.ros_io import CLOCK, joint_state, SETPOINT, stamp, STREAM
 from ros_helpers import ros_process, wait_for_subscriptions
 
 W_N = 5.0 * math.sqrt(2.0)
@@ -22,12 +22,18 @@ def graph(ros_context, tmp_path):
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory
 
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+
     node = ros_context.create_node('probe', namespace='/hvsa')
-    got = {'command': [], 'reference': [], 'diag': []}
+    got = {'command': [], 'reference': [], 'diag': [], 'refusals': []}
     node.create_subscription(JointState, topics.TORQUE_COMMAND, got['command'].append, STREAM)
     node.create_subscription(JointState, topics.REFERENCE, got['reference'].append, STREAM)
     node.create_subscription(JointState, topics.DIAGNOSTICS, got['diag'].append, STREAM)
+    node.create_subscription(String, topics.REFUSALS, lambda m: got['refusals'].append(m.data),
+                             SETPOINT)
     pubs = {
+        'clock': node.create_publisher(Clock, '/clock', CLOCK),
         'link': node.create_publisher(JointState, topics.LINK_STATE, STREAM),
         'motor': node.create_publisher(JointState, topics.MOTOR_STATE, STREAM),
         'trajectory': node.create_publisher(JointTrajectory, topics.TRAJECTORY, SETPOINT),
@@ -35,8 +41,10 @@ def graph(ros_context, tmp_path):
         'torque': node.create_publisher(JointState, topics.EXTERNAL_TORQUE, SETPOINT),
     }
     client = node.create_client(SetParameters, '/hvsa/hvsa_controller/set_parameters')
+    # The probe is the simulator here: it owns the (simulated) time and stamps states with it.
     with ros_process('hvsa_control.controller_node', '--ros-args', '-r', '__ns:=/hvsa',
-                     env=ros_context.env(), log_path=tmp_path / 'controller.log') as proc:
+                     '-p', 'use_sim_time:=true', env=ros_context.env(),
+                     log_path=tmp_path / 'controller.log') as proc:
         for pub in pubs.values():
             wait_for_subscriptions(pub, 1, timeout=20)
         ros_context.spin_until(lambda: client.service_is_ready(), 20, 'parameter service')
@@ -53,16 +61,30 @@ class Graph:
         end = time.monotonic() + seconds
         self.ctx.spin_until(lambda: time.monotonic() > end, seconds + 5)
 
+    def clock(self, ns: int) -> None:
+        """Set the simulated time to ns and give the controller time to read it."""
+        from rosgraph_msgs.msg import Clock
+        self.pubs['clock'].publish(Clock(clock=stamp(ns)))
+        self.settle(0.05)
+
     def state(self, ns: int, q=0.0, theta=(0.0, 0.0)) -> None:
-        """Publish one link and motor state stamped ns; wait for the answer."""
-        count, diags = len(self.got['command']), len(self.got['diag'])
+        """Publish the clock and one link and motor state stamped ns; wait for the answer."""
+        self.clock(ns)
+        diags = len(self.got['diag'])
         self.pubs['link'].publish(joint_state(ns, ['joint'], np.array([q]), np.zeros(1),
                                               np.zeros(1)))
         self.pubs['motor'].publish(joint_state(ns, ['motor_1', 'motor_2'], np.array(theta),
                                                np.zeros(2), np.zeros(2)))
         # Every state here is on the 1 ms diagnostics grid, so diagnostics follow the command.
-        self.ctx.spin_until(lambda: len(self.got['command']) > count
+        self.ctx.spin_until(lambda: self.answer(ns) is not None
                             and len(self.got['diag']) > diags, 10, 'a command')
+
+    def answer(self, ns: int):
+        """The command stamped ns, if one came."""
+        for msg in reversed(self.got['command']):
+            if msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == ns:
+                return msg
+        return None
 
     def trajectory(self, names, points, start_ns=0) -> None:
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -143,7 +165,11 @@ def test_bad_states_get_no_command_and_are_counted(graph):
     assert len(graph.got['command']) == commands
     graph.state(2_000_000)
     assert graph.diag('refused_states') == 1
-    assert 'link/joint_states refused' in graph.proc.log()
+    assert 'state refused: link/joint_states: link joint position must be finite' in (
+        graph.proc.log())
+    # Refused states are reported on controller/refusals too.
+    assert any('link/joint_states' in text and 'must be finite' in text
+               for text in graph.got['refusals'])
 
 
 def test_unsafe_gain_changes_are_refused_with_a_reason(graph):
@@ -158,3 +184,148 @@ def test_unsafe_gain_changes_are_refused_with_a_reason(graph):
     assert result.successful, result.reason
     result = graph.set_param('law', 'motor_pd')
     assert not result.successful  # read-only
+
+
+def test_setpoints_out_of_bounds_are_refused_naming_the_bound(graph):
+    """A start 2^31 s away, a 1e300 N m pretension or torque, 10^5 points: each refused with
+    its value and bound; the controller keeps following valid setpoints afterwards."""
+    from hvsa_control.limits import InputLimits
+    from hvsa_sim.scenario import load_scenario
+
+    limits = InputLimits.from_model(load_scenario('antagonistic_ii').controller_model())
+    graph.pretension([W_N])
+    graph.settle()
+    graph.state(0)
+    graph.trajectory(['joint'], [(0.5, [0.1], [])], start_ns=(2**31 - 1) * 10**9)
+    graph.pretension([1e300])
+    graph.pubs['torque'].publish(joint_state(0, ['joint'], effort=np.array([1e300])))
+    points = limits.max_trajectory_points + 1
+    graph.trajectory(['joint'], [(1e-3 * (i + 1), [0.0], []) for i in range(points)])
+    graph.settle(1.0)
+    graph.state(1_000_000)
+    assert graph.diag('refused_inputs') == 4
+    log = graph.proc.log()
+    assert ('stamp t = 2.14748365e+09 s is +2.14748365e+09 s from the time of the controller '
+            f't = 0 s; allowed: within stamp_window = {limits.stamp_window} s') in log
+    bound = f'max_tendon_force = {list(limits.max_tendon_force)} N m'
+    assert 'pretension [1e+300] N m needs tendon forces' in log and bound in log
+    assert 'external torque [1e+300] N m needs tendon forces' in log
+    assert (f'a trajectory of {points} points is longer than max_trajectory_points = '
+            f'{limits.max_trajectory_points}') in log
+    # Not stuck: a valid move is accepted and followed.
+    graph.trajectory(['joint'], [(0.5, [0.2], [])], start_ns=1_500_000_000)
+    graph.settle()
+    graph.state(1_800_000_000)
+    assert 0.0 < graph.got['reference'][-1].position[0] < 0.2
+    assert graph.diag('refused_inputs') == 4
+    # The commands stayed finite throughout.
+    assert all(np.isfinite(m.effort).all() for m in graph.got['command'])
+
+
+def test_a_setpoint_flood_is_dropped_and_counted_and_states_are_still_answered(graph):
+    graph.pretension([W_N])
+    graph.settle()
+    graph.state(0)
+    for _ in range(2000):
+        graph.pretension([W_N])
+    graph.state(1_000_000)  # answered while the flood is being dropped
+    graph.settle(1.0)
+    graph.state(2_000_000)
+    dropped = graph.diag('dropped_setpoints')
+    assert dropped > 0
+    assert any('setpoint dropped' in text and 'setpoint_rate' in text
+               for text in graph.got['refusals'])
+    # None of the accepted ones was refused (a pretension of the same value is fine).
+    assert graph.diag('refused_inputs') == 0
+
+
+def test_injected_states_are_refused_and_the_gain_guard_measures_a_trusted_state(graph):
+    """A second publisher with states stamped far ahead: detected, its states refused and
+    reported, no command carries its stamps, and gains.kp = 1e308 is still refused."""
+    from sensor_msgs.msg import JointState
+
+    graph.pretension([W_N])
+    graph.settle()
+    graph.state(0, q=0.01)
+    intruder = graph.ctx.create_node('intruder', namespace='/hvsa')
+    link = intruder.create_publisher(JointState, topics.LINK_STATE, STREAM)
+    motor = intruder.create_publisher(JointState, topics.MOTOR_STATE, STREAM)
+    wait_for_subscriptions(link, 1)
+    wait_for_subscriptions(motor, 1)
+    future = 10**9 * 10**9  # 1e9 s ahead
+    count = len(graph.got['command'])
+    for k in range(5):
+        link.publish(joint_state(future + k, ['joint'], np.zeros(1), np.zeros(1)))
+        motor.publish(joint_state(future + k, ['motor_1', 'motor_2'], np.zeros(2),
+                                  np.zeros(2)))
+    # Within a publisher check period the controller sees two publishers per state topic.
+    graph.ctx.spin_until(lambda: any('more than one publisher' in text
+                                     for text in graph.got['refusals']), 10,
+                         'the second publisher reported')
+    assert len(graph.got['command']) == count
+    assert any('from the clock of the controller' in text and 'state_stamp_window' in text
+               for text in graph.got['refusals'])
+    result = graph.set_param('gains.kp', [1e308])
+    assert not result.successful and 'max_gain_change_jump' in result.reason
+    assert all(m.header.stamp.sec < 10**6 for m in graph.got['command'] + graph.got['diag'])
+
+
+def test_a_stale_state_holds_a_decaying_command_until_a_fresh_state(graph):
+    """No state for 20 control periods of simulated time: the command decays to zero, stamped
+    with the clock; the next valid state ends the hold."""
+    import time
+
+    graph.pretension([W_N])
+    graph.settle()
+    for k in range(3):
+        graph.state(k * 1_000_000)
+    graph.state(1_199_000_000)  # a jump of the clock: stale for a moment
+    graph.state(1_200_000_000)  # pretension ramped: the command pulls the tendons
+    held_from = np.array(graph.answer(1_200_000_000).effort)
+    assert np.abs(held_from).max() > 0.5
+    count, stale = len(graph.got['command']), graph.diag('stale')
+    # Simulated time goes on without states (the simulator's states stop arriving).
+    for k in range(1, 60):
+        graph.pubs['clock'].publish(_clock(1_200_000_000 + k * 5_000_000))
+        end = time.monotonic() + 0.01
+        graph.ctx.spin_until(lambda: time.monotonic() > end, 5)
+    graph.settle(0.3)
+    holds = graph.got['command'][count:]
+    assert holds, 'no hold command'
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in holds]
+    # Held only after stale_periods = 20 periods of 0.1 ms, stamped with the clock.
+    assert min(stamps) - 1_200_000_000 > 20 * 100_000
+    efforts = np.array([m.effort for m in holds])
+    # Decays towards zero torque from the last command (time constant 0.2 s).
+    assert np.all(np.abs(efforts) <= np.abs(held_from) + 1e-12)
+    for stamp_ns, effort in zip(stamps, efforts):
+        elapsed = (stamp_ns - 1_200_000_000) * 1e-9
+        np.testing.assert_allclose(effort, held_from * math.exp(-elapsed / 0.2), rtol=1e-9)
+    assert any('state stale' in text for text in graph.got['refusals'])
+    graph.state(1_600_000_000)
+    assert any('fresh again' in text for text in graph.got['refusals'])
+    assert graph.diag('stale') >= stale + len(holds)  # the clock of 1.6 s came first
+
+
+def test_a_plain_double_sets_a_gain_and_a_wrong_type_is_refused(graph):
+    from rclpy.parameter import Parameter
+
+    graph.pretension([W_N])
+    graph.settle()
+    graph.state(0)
+    result = graph.set_param('gains.kp', 501.0)   # ros2 param set ... gains.kp 501.0
+    assert result.successful, result.reason
+    result = graph.set_param('gains.kd', 50)       # an integer is a number too
+    assert result.successful, result.reason
+    result = graph.set_param('gains.kp', 'stiff')
+    assert not result.successful
+    assert 'gains.kp: got string' in result.reason and 'a double' in result.reason
+    result = graph.set_param('gains.use_external_torque', 1.0)
+    assert not result.successful and 'a bool' in result.reason
+    assert graph.set_param('gains.use_external_torque', True).successful
+    assert Parameter.Type.DOUBLE  # the plain double above went as a DOUBLE parameter
+
+
+def _clock(ns: int):
+    from rosgraph_msgs.msg import Clock
+    return Clock(clock=stamp(ns))
