@@ -168,6 +168,7 @@ setup(
             'flake8-import-order>=0.19,<0.20',
             'flake8-quotes>=3.4,<4',
             'mypy>=2.4,<3',
+            'hypothesis>=6.100,<7',
         ],
     },
     entry_points={

@@ -53,7 +53,7 @@ def run(mode: str, folder: Path, env: dict[str, str], duration: float | None,
     stats = folder / f'{mode}_stats.json'
     ns = ['--ros-args', '-r', '__ns:=/hvsa']
     controller = start('hvsa_control.controller_node',
-                       [*ns, '-p', f'scenario:={path}', '-p',
+                       [*ns, '-p', f'scenario:={path}', '-p', 'use_sim_time:=true', '-p',
                         f'realtime_priority:={max(priority - 1, 0)}'], env,
                        folder / 'controller.log')
     sim = start('hvsa_sim.sim_node', [*ns, '-p', f'scenario:={path}', '-p', f'mode:={mode}',

@@ -75,13 +75,13 @@ from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from hvsa_control import topics
+from hvsa_control.cdr import read_trajectory, Trajectory
 from hvsa_control.clock import nanoseconds, seconds
 from hvsa_control.controller import Controller
 from hvsa_control.errors import ConfigError, HvsaError, InputError, LawDomainError
@@ -266,17 +266,21 @@ class ControllerNode(Node):
         self.state_sources: dict[str, list[str]] = {}
         self._planner = threading.Thread(target=self._plan_loop, name='hvsa_planner',
                                          daemon=True)
+        # The planner shares the GIL with the control callbacks: switch every 0.2 ms (not the
+        # default 5 ms) so that a state waits at most that long while a plan is computed.
+        sys.setswitchinterval(min(sys.getswitchinterval(), 2e-4))
         self._planner.start()
 
         self.pub_command = self.create_publisher(JointState, topics.TORQUE_COMMAND, STREAM)
         self.pub_reference = self.create_publisher(JointState, topics.REFERENCE, STREAM)
         self.pub_diag = self.create_publisher(JointState, topics.DIAGNOSTICS, STREAM)
         self.pub_refusals = self.create_publisher(String, topics.REFUSALS, SETPOINT)
-        self.create_subscription(JointState, topics.LINK_STATE, self._state_handler(
-            self.link_order, 0, topics.LINK_STATE), STREAM)
-        self.create_subscription(JointState, topics.MOTOR_STATE, self._state_handler(
-            self.motor_order, 1, topics.MOTOR_STATE), STREAM)
-        # Raw: a long trajectory is deserialized by the planner, not on the control path.
+        self.on_link_state = self._state_handler(self.link_order, 0, topics.LINK_STATE)
+        self.on_motor_state = self._state_handler(self.motor_order, 1, topics.MOTOR_STATE)
+        self.create_subscription(JointState, topics.LINK_STATE, self.on_link_state, STREAM)
+        self.create_subscription(JointState, topics.MOTOR_STATE, self.on_motor_state, STREAM)
+        # Raw: a long trajectory is read by the planner (hvsa_control.cdr), in steps that let
+        # the control callbacks run, never on the control path.
         self.create_subscription(JointTrajectory, topics.TRAJECTORY, self._on_trajectory,
                                  SETPOINT, raw=True)
         self.create_subscription(Float64MultiArray, topics.PRETENSION, self._on_pretension,
@@ -497,16 +501,21 @@ class ControllerNode(Node):
         earliest = job.now + job.lead if job.running else job.now
         try:
             if job.kind == 'trajectory':
-                msg = job.message
-                if isinstance(msg, (bytes, bytearray)):
-                    msg = deserialize_message(bytes(msg), JointTrajectory)
-                stamp = self._start_time(msg.header.stamp)
-                limits.check_setpoint_stamp(stamp, job.now)
-                limits.check_trajectory(len(msg.points), None)
-                waypoints = _waypoints(msg)
+                if isinstance(job.message, (bytes, bytearray)):
+                    read = read_trajectory(bytes(job.message), limits.max_trajectory_points)
+                    stamp, joint_names = seconds(read.stamp_ns), read.joint_names
+                    limits.check_setpoint_stamp(stamp, job.now)
+                    waypoints = _cdr_waypoints(read)
+                else:
+                    msg = job.message
+                    stamp, joint_names = self._start_time(msg.header.stamp), list(
+                        msg.joint_names)
+                    limits.check_setpoint_stamp(stamp, job.now)
+                    limits.check_trajectory(len(msg.points), None)
+                    waypoints = _waypoints(msg)
                 start = max(stamp, earliest)
-                plan = controller.plan_trajectory(self._planned, job.now, start,
-                                                  list(msg.joint_names), waypoints, prune)
+                plan = controller.plan_trajectory(self._planned, job.now, start, joint_names,
+                                                  waypoints, prune)
                 done = (f'trajectory with {len(waypoints)} point(s) accepted, start '
                         f't = {start:.4f} s')
             elif job.kind == 'pretension':
@@ -674,8 +683,6 @@ class ControllerNode(Node):
             self.pub_reference.publish(joint_state(ns, self.joint_names, reference.q[0],
                                                    reference.q[1], reference.q[2]))
             self._publish_diagnostics(ns, command.diagnostics)
-        if self._reports:
-            self._drain_reports()
 
     def _publish_diagnostics(self, ns: int, values: np.ndarray | None) -> None:
         law = values if values is not None else np.full(
@@ -698,6 +705,19 @@ def _waypoints(msg: JointTrajectory) -> list[Waypoint]:
             np.asarray(point.velocities, dtype=float) if len(point.velocities) else None,
             np.asarray(point.accelerations, dtype=float) if len(point.accelerations)
             else None))
+    return waypoints
+
+
+def _cdr_waypoints(read: Trajectory) -> list[Waypoint]:
+    """The points of a trajectory read from its serialized form, as waypoints."""
+    waypoints = []
+    for i, point in enumerate(read.points):
+        if not point.positions.size:
+            raise InputError(f'point {i}: positions are required')
+        waypoints.append(Waypoint(
+            seconds(point.time_ns), point.positions,
+            point.velocities if point.velocities.size else None,
+            point.accelerations if point.accelerations.size else None))
     return waypoints
 
 
