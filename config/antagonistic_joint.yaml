@@ -16,7 +16,7 @@
 /**/hvsa_controller:
   ros__parameters:
     scenario: antagonistic_ii
-    torque_limit: 0.0              # N m, 0: no clipping
+    torque_limit: 0.0              # N m, 0: the bound derived from the model (limits.py)
     max_gain_change_jump: 1.0      # N m; larger jumps of a runtime gain change are refused
     # Gains override the scenario's, e.g. (row-major matrices, diagonals or scalars):
     # gains.kz1: [10000.0, 0.0, 0.0, 10000.0]

@@ -104,6 +104,9 @@ COUNTERS = ('refused_inputs', 'refused_states', 'saturated', 'rate_limited',
 REPORT_INTERVAL = 1.0
 #: How long the first control cycle may wait for the plans of earlier setpoints, wall s.
 FIRST_CYCLE_WAIT = 30.0
+#: Share of the wall time the planner may compute: after a plan of w s it rests w (1/D - 1) s,
+#: so that a stream of long trajectories cannot take the processor from the control loop.
+PLANNER_DUTY = 0.5
 
 
 def _gain_value(value: Any) -> Any:
@@ -255,13 +258,16 @@ class ControllerNode(Node):
         self._planned: ReferenceGenerator = self.controller.reference
         self._ready: ReferenceGenerator | None = None
         self._queued = 0
-        self._jobs: queue.Queue[_Job | None] = queue.Queue(maxsize=limits.setpoint_burst)
+        self._jobs: queue.Queue[_Job] = queue.Queue(maxsize=limits.setpoint_burst)
+        self._stop = threading.Event()
         self._reports: deque[_Report] = deque()
         self.gates = {kind: RateGate(limits.setpoint_rate, limits.setpoint_burst)
                       for kind in ('trajectory', 'pretension', 'external_torque')}
         self.dropped = 0
         self.state_report = BurstReport('state refused', REPORT_INTERVAL)
         self.drop_report = BurstReport('setpoint dropped', REPORT_INTERVAL)
+        self.stale_report = BurstReport('state stale', REPORT_INTERVAL)
+        self.fresh_report = BurstReport('state fresh again', REPORT_INTERVAL)
         self.state_publishers = 1
         self.state_sources: dict[str, list[str]] = {}
         self._planner = threading.Thread(target=self._plan_loop, name='hvsa_planner',
@@ -299,7 +305,7 @@ class ControllerNode(Node):
 
     def destroy_node(self) -> None:
         """Stop the planner thread, then the node."""
-        self._jobs.put(None)
+        self._stop.set()
         self._planner.join(timeout=5.0)
         super().destroy_node()
 
@@ -479,10 +485,12 @@ class ControllerNode(Node):
     # -- planner thread ------------------------------------------------------------------
 
     def _plan_loop(self) -> None:
-        while True:
-            job = self._jobs.get()
-            if job is None:
-                return
+        while not self._stop.is_set():
+            try:
+                job = self._jobs.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            began = time.perf_counter()
             try:
                 report = self._plan(job)
             except Exception as exc:  # noqa: BLE001  (a malformed message must not stop it)
@@ -492,6 +500,9 @@ class ControllerNode(Node):
             with self._plan_lock:
                 self._queued -= 1
                 self._idle.notify_all()
+            if job.running:
+                rest = (time.perf_counter() - began) * (1.0 / PLANNER_DUTY - 1.0)
+                self._stop.wait(min(rest, 1.0))
 
     def _plan(self, job: _Job) -> _Report:
         """Plan one setpoint on the latest planned reference; commit it if still in time."""
@@ -557,8 +568,9 @@ class ControllerNode(Node):
             else:
                 self._refuse(report.kind, InputError(report.text))
         now = time.monotonic()
-        self._report(self.state_report.flush(now))
-        self._report(self.drop_report.flush(now))
+        for burst in (self.state_report, self.drop_report, self.fresh_report):
+            self._report(burst.flush(now))
+        self._report(self.stale_report.flush(now), error=True)
 
     def _wait_for_planner(self) -> None:
         """Before the first cycle: let the planner finish the setpoints that came first."""
@@ -601,11 +613,10 @@ class ControllerNode(Node):
         if not self.holding:
             self.holding = True
             self.hold_since = seconds(self.last_ns)
-            self._report(
-                f'state stale: no valid state since t = {self.hold_since:.6f} s (now '
-                f't = {t:.6f} s, more than stale_periods = {self.stale_ns * 1e-9:.6g} s); '
-                f'holding the last command, decaying to zero torque over {self.decay_time} s',
-                error=True)
+            self._report(self.stale_report.event(time.monotonic(), (
+                f'no valid state since t = {self.hold_since:.6f} s (now t = {t:.6f} s, more '
+                f'than stale_periods = {self.stale_ns * 1e-9:.6g} s); holding the last '
+                f'command, decaying to zero torque over {self.decay_time} s')), error=True)
         u = self.controller.hold(t, self.hold_since, self.decay_time)
         self.hold_commands += 1
         self.pub_command.publish(joint_state(clock_ns, self.motor_names, effort=u))
@@ -669,8 +680,9 @@ class ControllerNode(Node):
         self.last_state = state
         if self.holding:
             self.holding = False
-            self._report(f'state fresh again at t = {t:.6f} s after {t - self.hold_since:.6f} '
-                         f's; {self.hold_commands} hold command(s) so far; control resumes')
+            self._report(self.fresh_report.event(time.monotonic(), (
+                f'at t = {t:.6f} s after {t - self.hold_since:.6f} s; {self.hold_commands} hold '
+                'command(s) so far; control resumes')))
         record = ns % self.diag_period_ns == 0
         try:
             command, reference = self.controller.compute(t, state, record)

@@ -15,7 +15,7 @@ W_N = 5.0 * math.sqrt(2.0)
 
 
 @pytest.fixture
-def graph(ros_context, tmp_path):
+def graph(ros_context, tmp_path, request):
     """A running controller and a probe node publishing its inputs, reading its outputs."""
     from rcl_interfaces.srv import SetParameters
     from sensor_msgs.msg import JointState
@@ -42,8 +42,9 @@ def graph(ros_context, tmp_path):
     }
     client = node.create_client(SetParameters, '/hvsa/hvsa_controller/set_parameters')
     # The probe is the simulator here: it owns the (simulated) time and stamps states with it.
+    extra = list(getattr(request, 'param', []))  # more controller arguments (indirect)
     with ros_process('hvsa_control.controller_node', '--ros-args', '-r', '__ns:=/hvsa',
-                     '-p', 'use_sim_time:=true', env=ros_context.env(),
+                     '-p', 'use_sim_time:=true', *extra, env=ros_context.env(),
                      log_path=tmp_path / 'controller.log') as proc:
         for pub in pubs.values():
             wait_for_subscriptions(pub, 1, timeout=20)
@@ -324,6 +325,27 @@ def test_a_plain_double_sets_a_gain_and_a_wrong_type_is_refused(graph):
     assert not result.successful and 'a bool' in result.reason
     assert graph.set_param('gains.use_external_torque', True).successful
     assert Parameter.Type.DOUBLE  # the plain double above went as a DOUBLE parameter
+    for name, value in (('torque_limit', 5.0), ('torque_rate_limit', 10.0),
+                        ('limits.stamp_window', 1.0), ('limits.stiffness_range', 2.0)):
+        result = graph.set_param(name, value)
+        assert not result.successful, name  # read-only at runtime
+
+
+@pytest.mark.parametrize('graph', [['-p', 'torque_limit:=0.3', '-p',
+                                    'torque_rate_limit:=100.0']], indirect=True)
+def test_every_command_is_limited_in_magnitude_and_rate_and_counted(graph):
+    """Limits set at start (read-only): with 0.3 N m and 100 N m/s the pretension command
+    (about 5 N m per tendon once ramped) is clipped, and its first rise is rate limited."""
+    graph.pretension([W_N])
+    graph.settle()
+    stamps = [0, 1_000_000, 2_000_000, 1_500_000_000, 1_501_000_000]
+    for ns in stamps:
+        graph.state(ns, theta=(0.01, 0.01))
+    efforts = [np.array(graph.answer(ns).effort) for ns in stamps]
+    assert all(np.all(np.abs(u) <= 0.3 + 1e-12) for u in efforts)
+    for (t0, u0), (t1, u1) in zip(zip(stamps, efforts), zip(stamps[1:], efforts[1:])):
+        assert np.all(np.abs(u1 - u0) <= 100.0 * (t1 - t0) * 1e-9 + 1e-12)
+    assert graph.diag('saturated') >= 1 and graph.diag('rate_limited') >= 1
 
 
 def _clock(ns: int):

@@ -1,0 +1,308 @@
+"""The controller's loop under a setpoint flood, and how fast it detects a stale state.
+
+* ``flood``: the simulator (realtime, 1 kHz) and the controller as processes; this process
+  records when each motor command arrives. After ``--quiet`` s a child process floods the
+  controller for ``--seconds`` s, as fast as it can, with 1-point trajectories, trajectories of
+  ``limits.max_trajectory_points`` points, trajectories of 10^5 points (refused), pretensions
+  and external torques. Prints p50 / p99 / max of |command period - 1 ms| before, during and
+  after the flood, what the simulator counted (stale command periods, command ages) and how
+  many setpoints the controller dropped or refused.
+* ``stale``: the controller on the wall clock (no use_sim_time); this process publishes states
+  stamped with the wall clock at 1 kHz, stops, and measures the time from its last state to
+  the first held command and to the ``state stale`` report (stale_periods = 20 periods of
+  1 ms), over ``--repeats`` stops.
+
+Each run gets a ROS domain of its own (``--domain``) and LOCALHOST discovery.
+Usage: ``python benchmarks/bench_inputs.py [flood|stale|all] [--seconds 5] [--repeats 5]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+import yaml
+
+from hvsa_sim.scenario import resolve_scenario_path
+
+NS = '/hvsa'
+W_N = 7.0710678118654755
+
+FLOODER = """
+import sys, time
+import rclpy
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Float64MultiArray
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+seconds, points, kinds = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3].split(',')
+rclpy.init()
+node = rclpy.create_node('flooder', namespace='{ns}')
+from hvsa_control.ros_io import SETPOINT
+traj = node.create_publisher(JointTrajectory, 'trajectory', SETPOINT)
+pre = node.create_publisher(Float64MultiArray, 'pretension', SETPOINT)
+tau = node.create_publisher(JointState, 'external_torque', SETPOINT)
+while traj.get_subscription_count() < 1 or tau.get_subscription_count() < 1:
+    rclpy.spin_once(node, timeout_sec=0.05)
+
+def trajectory(count):
+    msg = JointTrajectory(joint_names=['joint'])
+    for i in range(count):
+        p = JointTrajectoryPoint(positions=[0.01 * ((i % 2) - 0.5)])
+        t = 0.5 + 0.005 * i
+        p.time_from_start.sec, p.time_from_start.nanosec = int(t), int((t % 1) * 1e9)
+        msg.points.append(p)
+    msg.points[-1].positions = [0.0]
+    return serialize_message(msg)
+
+every = {{'short': (traj, trajectory(1)), 'long': (traj, trajectory(points)),
+         'huge': (traj, trajectory(100000)), 'pretension': (pre, Float64MultiArray(data=[{w_n}])),
+         'torque': (tau, JointState(name=['joint'], effort=[0.1]))}}
+messages = [every[k] for k in kinds]
+sent, end = 0, time.monotonic() + seconds
+while time.monotonic() < end:
+    for pub, msg in messages:
+        pub.publish(msg)
+        sent += 1
+print(f'flooder: {{sent}} messages in {{seconds}} s', flush=True)
+node.destroy_node()
+rclpy.shutdown()
+""".format(ns=NS, w_n=W_N)
+
+
+def scenario_file(folder: Path, duration: float) -> Path:
+    data = yaml.safe_load(resolve_scenario_path('antagonistic_ii').read_text())
+    data.update({'control_period': 1e-3, 'record_period': 1e-3, 'duration': duration,
+                 'timeline': [{'at': 0.0, 'pretension': {'value': [W_N], 'ramp': 0.5}}]})
+    path = folder / 'bench_inputs.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def start(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, *args], env=env, stdout=log.open('wb'),
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            start_new_session=True)
+
+
+def stop(*procs: subprocess.Popen) -> None:
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(2)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def stats(values: list[float]) -> str:
+    if not values:
+        return 'no samples'
+    ordered = sorted(values)
+    p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
+    return (f'median {statistics.median(ordered) * 1e3:.3f} ms, p99 {p99 * 1e3:.3f} ms, max '
+            f'{ordered[-1] * 1e3:.3f} ms ({len(ordered)} periods)')
+
+
+def flood(folder: Path, env: dict[str, str], quiet: float, seconds: float, kinds: str) -> None:
+    import rclpy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, String
+
+    from hvsa_control import topics
+    from hvsa_control.limits import InputLimits
+    from hvsa_control.ros_io import SETPOINT, STREAM
+
+    duration = quiet + seconds + 4.0
+    path = scenario_file(folder, duration)
+    sim_stats = folder / 'sim_stats.json'
+    ros = ['--ros-args', '-r', f'__ns:={NS}', '-p', f'scenario:={path}']
+    controller = start(['-m', 'hvsa_control.controller_node', *ros, '-p', 'use_sim_time:=true'],
+                       env, folder / 'controller.log')
+    sim = start(['-m', 'hvsa_sim.sim_node', *ros, '-p', 'mode:=realtime', '-p',
+                 'min_subscribers:=2', '-p', f'stats_file:={sim_stats}'], env,
+                folder / 'sim.log')
+    rclpy.init()
+    node = rclpy.create_node('bench_inputs', namespace=NS)
+    arrivals: list[float] = []
+    diag: list[Any] = []
+    refusals: list[str] = []
+    node.create_subscription(JointState, topics.TORQUE_COMMAND,
+                             lambda _m: arrivals.append(time.perf_counter()), STREAM)
+    node.create_subscription(JointState, topics.DIAGNOSTICS, diag.append, STREAM)
+    node.create_subscription(String, topics.REFUSALS, lambda m: refusals.append(m.data),
+                             SETPOINT)
+    for topic in (topics.LINK_STATE, topics.MOTOR_STATE):
+        node.create_subscription(JointState, topic, lambda _m: None, STREAM)
+    pre = node.create_publisher(Float64MultiArray, topics.PRETENSION, SETPOINT)
+    flooder = None
+    try:
+        deadline = time.monotonic() + 60
+        while pre.get_subscription_count() < 1 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        while not arrivals and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.01)
+        if not arrivals:
+            raise RuntimeError(f'no command: {(folder / "controller.log").read_text()}')
+
+        def spin_for(span: float) -> None:
+            end = time.monotonic() + span
+            while time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.005)
+
+        spin_for(quiet)
+        points = InputLimits.from_model(
+            __import__('hvsa_sim.scenario', fromlist=['load_scenario']).load_scenario(
+                str(path)).controller_model()).max_trajectory_points
+        flood_start = time.perf_counter()
+        flooder = start(['-c', FLOODER, str(seconds), str(points), kinds], env,
+                        folder / 'flood.log')
+        while flooder.poll() is None:  # keep receiving the commands meanwhile
+            rclpy.spin_once(node, timeout_sec=0.005)
+        flood_end = time.perf_counter()
+        spin_for(2.0)
+    finally:
+        stop(*(p for p in (flooder, sim, controller) if p is not None))
+        if os.environ.get('BENCH_KEEP'):
+            import shutil
+            shutil.copytree(folder, os.environ['BENCH_KEEP'], dirs_exist_ok=True)
+        node.destroy_node()
+        rclpy.shutdown()
+    t = np.array(arrivals)
+    periods = np.diff(t)
+    jitter = np.abs(periods - 1e-3)
+    mid = t[1:]
+    before = jitter[mid < flood_start].tolist()[200:]  # leave out the first 0.2 s
+    during = jitter[(mid >= flood_start) & (mid < flood_end)].tolist()
+    after = jitter[mid >= flood_end].tolist()
+    print((folder / 'flood.log').read_text().strip())
+    print(f'command |period - 1 ms| before the flood: {stats(before)}')
+    print(f'command |period - 1 ms| during the flood ({flood_end - flood_start:.1f} s): '
+          f'{stats(during)}')
+    print(f'command |period - 1 ms| after the flood: {stats(after)}')
+    if diag:
+        last = diag[-1]
+        values = dict(zip(last.name, last.position))
+        print(f'controller: {values["dropped_setpoints"]:.0f} setpoints dropped (rate), '
+              f'{values["refused_inputs"]:.0f} refused, {values["stale"]:.0f} hold commands, '
+              f'{values["refused_states"]:.0f} states refused')
+    late = sum('planning finished after its start' in r for r in refusals)
+    print(f'controller: {late} setpoints refused as planned too late')
+    if sim_stats.exists():
+        summary = json.loads(sim_stats.read_text())
+        print(f'simulator: {summary.get("stale_periods")} stale command periods of '
+              f'{summary.get("ticks")} ticks; command age p99 '
+              f'{summary.get("command_age_p99_periods")} periods, max '
+              f'{summary.get("command_age_max_periods")}')
+
+
+def stale(folder: Path, env: dict[str, str], repeats: int) -> None:
+    import rclpy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, String
+
+    from hvsa_control import topics
+    from hvsa_control.ros_io import joint_state, SETPOINT, STREAM
+
+    path = scenario_file(folder, 10.0)
+    controller = start(['-m', 'hvsa_control.controller_node', '--ros-args', '-r',
+                        f'__ns:={NS}', '-p', f'scenario:={path}'], env,
+                       folder / 'stale_controller.log')
+    rclpy.init()
+    node = rclpy.create_node('bench_stale', namespace=NS)
+    commands: list[tuple[int, float]] = []
+    reports: list[tuple[str, float]] = []
+
+    def on_command(msg: Any) -> None:
+        commands.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                         time.time_ns() * 1e-9))
+
+    node.create_subscription(JointState, topics.TORQUE_COMMAND, on_command, STREAM)
+    node.create_subscription(String, topics.REFUSALS,
+                             lambda m: reports.append((m.data, time.time_ns() * 1e-9)), SETPOINT)
+    link = node.create_publisher(JointState, topics.LINK_STATE, STREAM)
+    motor = node.create_publisher(JointState, topics.MOTOR_STATE, STREAM)
+    pre = node.create_publisher(Float64MultiArray, topics.PRETENSION, SETPOINT)
+    to_hold: list[float] = []
+    to_report: list[float] = []
+    try:
+        deadline = time.monotonic() + 60
+        while min(link.get_subscription_count(), motor.get_subscription_count(),
+                  pre.get_subscription_count()) < 1 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        pre.publish(Float64MultiArray(data=[W_N]))
+        for _ in range(repeats):
+            last = 0
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:  # 1 s of states at about 1 kHz
+                last = time.time_ns()
+                link.publish(joint_state(last, ['joint'], np.zeros(1), np.zeros(1)))
+                motor.publish(joint_state(last, ['motor_1', 'motor_2'], np.zeros(2),
+                                          np.zeros(2)))
+                rclpy.spin_once(node, timeout_sec=0.0)
+                time.sleep(max(0.0, 1e-3 - (time.time_ns() - last) * 1e-9))
+            stopped = last * 1e-9
+            seen = len(reports)
+            end = time.monotonic() + 2.0
+            hold = None
+            while time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.005)
+                if hold is None:
+                    hold = next((ns for ns, _ in commands if ns > last), None)
+                if hold is not None and any('state stale' in r for r, _ in reports[seen:]):
+                    break
+            if hold is not None:
+                to_hold.append(hold * 1e-9 - stopped)
+            arrived = [at for r, at in reports[seen:] if 'state stale' in r]
+            if arrived:
+                to_report.append(arrived[0] - stopped)
+    finally:
+        stop(controller)
+        node.destroy_node()
+        rclpy.shutdown()
+    print(f'stale state (timeout 20 periods of 1 ms = 20 ms), {repeats} stops: time from the '
+          f'last state to the first held command (its stamp) {fmt(to_hold)}; to the '
+          f'"state stale" report arriving here {fmt(to_report)}')
+
+
+def fmt(values: list[float]) -> str:
+    if not values:
+        return 'none seen'
+    return (f'median {statistics.median(values) * 1e3:.1f} ms, max {max(values) * 1e3:.1f} ms '
+            f'({len(values)} seen)')
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('what', nargs='?', default='all', choices=('flood', 'stale', 'all'))
+    parser.add_argument('--quiet', type=float, default=3.0, help='s before the flood')
+    parser.add_argument('--seconds', type=float, default=5.0, help='flood length, s')
+    parser.add_argument('--repeats', type=int, default=5, help='stale: number of stops')
+    parser.add_argument('--kinds', default='short,long,huge,pretension,torque',
+                        help='flood: messages sent in turn (short, long, huge: 10^5 points, '
+                        'pretension, torque)')
+    parser.add_argument('--domain', type=int, default=91)
+    args = parser.parse_args()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    os.environ.update(ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        if args.what in ('flood', 'all'):
+            flood(folder, env, args.quiet, args.seconds, args.kinds)
+        if args.what in ('stale', 'all'):
+            stale(folder, env, args.repeats)
+
+
+if __name__ == '__main__':
+    main()
