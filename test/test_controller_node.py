@@ -227,13 +227,19 @@ def test_a_setpoint_flood_is_dropped_and_counted_and_states_are_still_answered(g
     graph.pretension([W_N])
     graph.settle()
     graph.state(0)
-    for _ in range(2000):
-        graph.pretension([W_N])
+    import time
+    began = time.monotonic()
+    for _ in range(60):  # bursts the keep-last-10 setpoint queues deliver whole
+        for _ in range(10):
+            graph.pretension([W_N])
+        graph.settle(0.005)
+    sent_in = time.monotonic() - began
     graph.state(1_000_000)  # answered while the flood is being dropped
     graph.settle(1.0)
     graph.state(2_000_000)
+    # At most burst + rate x time of the 600 pass the gate (limits: 20, 100 /s).
     dropped = graph.diag('dropped_setpoints')
-    assert dropped > 0
+    assert dropped > 0, f'600 sent in {sent_in:.2f} s'
     assert any('setpoint dropped' in text and 'setpoint_rate' in text
                for text in graph.got['refusals'])
     # None of the accepted ones was refused (a pretension of the same value is fine).
