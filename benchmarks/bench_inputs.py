@@ -7,13 +7,19 @@
   and external torques. Prints p50 / p99 / max of |command period - 1 ms| before, during and
   after the flood, what the simulator counted (stale command periods, command ages) and how
   many setpoints the controller dropped or refused.
+* ``inproc``: the controller node in this process, no simulator and no DDS in the way: one
+  thread plays the executor, handling a state every 1 ms (wall-clock stamps) and, between
+  states, setpoint messages as fast as they come (serialized trajectories of 1 and
+  ``limits.max_trajectory_points`` points, pretensions, torques) during ``--seconds``; the
+  planner thread runs as in the node. Prints p50 / p99 / max of the control period (start to
+  start of the state handling) and of the state handling itself, quiet and under the flood.
 * ``stale``: the controller on the wall clock (no use_sim_time); this process publishes states
   stamped with the wall clock at 1 kHz, stops, and measures the time from its last state to
   the first held command and to the ``state stale`` report (stale_periods = 20 periods of
   1 ms), over ``--repeats`` stops.
 
 Each run gets a ROS domain of its own (``--domain``) and LOCALHOST discovery.
-Usage: ``python benchmarks/bench_inputs.py [flood|stale|all] [--seconds 5] [--repeats 5]``
+Usage: ``python benchmarks/bench_inputs.py [flood|inproc|stale|all] [--seconds 5]``
 """
 
 from __future__ import annotations
@@ -275,6 +281,80 @@ def stale(folder: Path, env: dict[str, str], repeats: int) -> None:
           f'"state stale" report arriving here {fmt(to_report)}')
 
 
+def inproc(seconds: float) -> None:
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from hvsa_control.controller_node import ControllerNode
+    from hvsa_control.ros_io import joint_state
+
+    rclpy.init()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = scenario_file(Path(tmp), 60.0)
+        node = ControllerNode(parameter_overrides=[Parameter('scenario', value=str(path))])
+    node.pub_command.publish = lambda _m: None  # nothing listens; keep DDS out of it
+    node.controller.set_pretension(0.0, [W_N], 1e-3)
+
+    def trajectory(count: int) -> bytes:
+        msg = JointTrajectory(joint_names=['joint'])
+        for i in range(count):
+            point = JointTrajectoryPoint(positions=[0.01 * ((i % 2) - 0.5)])
+            t = 0.5 + 0.005 * i
+            point.time_from_start.sec = int(t)
+            point.time_from_start.nanosec = int((t % 1) * 1e9)
+            msg.points.append(point)
+        msg.points[-1].positions = [0.0]
+        return serialize_message(msg)
+
+    points = node.controller.limits.max_trajectory_points
+    flood = [(node._on_trajectory, trajectory(1)), (node._on_trajectory, trajectory(points)),
+             (node._on_pretension, Float64MultiArray(data=[W_N])),
+             (node._on_torque, JointState(name=['joint'], effort=[0.1]))]
+    results: dict[str, tuple[list[float], list[float]]] = {}
+    sent = 0
+    for phase, flooding in (('quiet', False), ('flood', True)):
+        periods: list[float] = []
+        handling: list[float] = []
+        end = time.perf_counter() + seconds
+        next_tick = time.perf_counter()
+        last_start = None
+        k = 0
+        while time.perf_counter() < end:
+            now = time.perf_counter()
+            if now >= next_tick:
+                next_tick += 1e-3
+                if last_start is not None:
+                    periods.append(now - last_start)
+                last_start = now
+                ns = time.time_ns()
+                node.on_link_state(joint_state(ns, ['joint'], np.zeros(1), np.zeros(1)))
+                node.on_motor_state(joint_state(ns, ['motor_1', 'motor_2'],
+                                                np.full(2, 0.01), np.zeros(2)))
+                handling.append(time.perf_counter() - now)
+                if k % 20 == 0:
+                    node._drain_reports()
+                k += 1
+            elif flooding:
+                handler, msg = flood[sent % len(flood)]
+                handler(msg)
+                sent += 1
+            else:
+                time.sleep(max(0.0, next_tick - time.perf_counter() - 2e-4))
+        results[phase] = (periods, handling)
+    node._drain_reports()
+    for phase, (periods, handling) in results.items():
+        print(f'in-process, {phase}: control period {stats(periods)}; state handling '
+              f'{stats(handling)}')
+    print(f'in-process flood: {sent} setpoints in {seconds} s, {node.dropped} dropped, '
+          f'{node.controller.counters.total_refused} refused, {node.faults} law faults')
+    node.destroy_node()
+    rclpy.shutdown()
+
+
 def fmt(values: list[float]) -> str:
     if not values:
         return 'none seen'
@@ -284,7 +364,8 @@ def fmt(values: list[float]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('what', nargs='?', default='all', choices=('flood', 'stale', 'all'))
+    parser.add_argument('what', nargs='?', default='all',
+                        choices=('flood', 'inproc', 'stale', 'all'))
     parser.add_argument('--quiet', type=float, default=3.0, help='s before the flood')
     parser.add_argument('--seconds', type=float, default=5.0, help='flood length, s')
     parser.add_argument('--repeats', type=int, default=5, help='stale: number of stops')
@@ -300,6 +381,8 @@ def main() -> None:
         folder = Path(tmp)
         if args.what in ('flood', 'all'):
             flood(folder, env, args.quiet, args.seconds, args.kinds)
+        if args.what in ('inproc', 'all'):
+            inproc(args.seconds)
         if args.what in ('stale', 'all'):
             stale(folder, env, args.repeats)
 
