@@ -50,7 +50,10 @@ def test_a_command_that_stops_coming_is_replaced_by_the_policy(ros_context, tmp_
 
     def on_motor(msg: JointState) -> None:
         motor.append(msg)
-        if _t(msg) <= 0.1:  # answer the first 0.1 s, then fall silent
+        # Answer the first 0.1 s, then fall silent; on a busy machine keep answering (up to
+        # 1 s) until the simulator has applied a few commands, so that silence follows use.
+        applied = sum(1 for m in motor if list(m.effort) == [1.5, -0.5])
+        if _t(msg) <= 0.1 or (applied < 5 and _t(msg) <= 1.0):
             pub.publish(joint_state(_ns(msg), MOTORS, effort=np.array([1.5, -0.5])))
             sent.append(_t(msg))
 
@@ -60,27 +63,28 @@ def test_a_command_that_stops_coming_is_replaced_by_the_policy(ros_context, tmp_
     stats = tmp_path / 'stats.json'
     with ros_process('hvsa_sim.sim_node', '--ros-args', '-r', '__ns:=/hvsa',
                      '-p', 'mode:=realtime', '-p', 'control_period:=0.001',
-                     '-p', 'duration:=1.0', '-p', 'command_timeout:=0.01',
+                     '-p', 'duration:=2.0', '-p', 'command_timeout:=0.01',
                      '-p', 'reflex_max_consecutive:=0', '-p', 'reflex_max_share:=1.0',
                      '-p', f'stale_command_policy:={policy}', '-p', f'stats_file:={stats}',
                      env=ros_context.env(), log_path=tmp_path / 'sim.log') as sim:
         ros_context.spin_until(lambda: sim.returncode is not None, timeout=60,
                                what='the simulator to finish')
-        ros_context.spin_until(lambda: motor and _t(motor[-1]) >= 0.95, timeout=10,
+        ros_context.spin_until(lambda: motor and _t(motor[-1]) >= 1.95, timeout=10,
                                what='the late states')
         assert sim.returncode == 0, sim.log_tail()
         assert f"applying policy '{policy}'" in sim.log()
     summary = json.loads(stats.read_text())
-    # 1000 periods; every one after the last command sent plus command_timeout is stale.
-    assert summary['mode'] == 'realtime' and summary['simulated_s'] == pytest.approx(1.0)
-    assert summary['ticks'] == 1000
-    assert (1.0 - max(sent) - 0.01) / 0.001 - 1 <= summary['stale_periods'] <= 999
-    assert summary['stale_share'] == pytest.approx(summary['stale_periods'] / 1000)
+    # 2000 periods; every one after the last command sent plus command_timeout is stale.
+    assert summary['mode'] == 'realtime' and summary['simulated_s'] == pytest.approx(2.0)
+    assert summary['ticks'] == 2000
+    assert (2.0 - max(sent) - 0.01) / 0.001 - 1 <= summary['stale_periods'] <= 1999
+    assert summary['stale_share'] == pytest.approx(summary['stale_periods'] / 2000)
     assert summary['reflex_trips'] == []
-    applied = [m for m in motor if 0.0 < _t(m) <= 0.111 and list(m.effort) == [1.5, -0.5]]
+    applied = [m for m in motor if 0.0 < _t(m) <= max(sent) + 0.011
+               and list(m.effort) == [1.5, -0.5]]
     assert applied, 'the command was never applied'
-    late = [m for m in motor if _t(m) > 0.9]
-    assert late, 'no state after 0.9 s arrived'
+    late = [m for m in motor if _t(m) > 1.9]
+    assert late, 'no state after 1.9 s arrived'
     if policy == 'zero':
         for m in late:
             assert list(m.effort) == [0.0, 0.0]
