@@ -157,7 +157,8 @@ class InputLimits:
             raise InputError(
                 f'stamp t = {ns * 1e-9:.9f} s is {offset:+.6g} s from the clock of the controller '
                 f'(t = {clock_ns * 1e-9:.9f} s); allowed: within state_stamp_window = '
-                f'{self.state_stamp_window} s')
+                f'{self.state_stamp_window} s (hvsa_sim stamps simulated time: run its '
+                'controller with use_sim_time:=true)')
 
 
 @dataclass(frozen=True)
