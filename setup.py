@@ -48,6 +48,7 @@ CONSOLE_SCRIPTS: dict[str, str] = {
     'hvsa_cmd': 'hvsa_control.cmd_cli:main',
     'hvsa_demo': 'hvsa_sim.demo:main',
     'hvsa_study': 'hvsa_sim.study:main',
+    'hvsa_study_003': 'hvsa_sim.study_003:main',
 }
 
 # First line after the shebang of every wrapper; the packaging test looks for it to tell a

@@ -1,4 +1,4 @@
-"""Paper 003 (Albu-Schaeffer, Ott, Hirzinger, IJRR 2007) reproduced offline: ``hvsa_study_003``.
+"""Reproduce paper 003 (Albu-Schaeffer, Ott, Hirzinger, IJRR 2007) offline: ``hvsa_study_003``.
 
 Three studies, pure (no ROS), each returning a result dataclass:
 
@@ -101,7 +101,9 @@ class Study003Result:
         convergence: the dt-halving comparisons (empty in the quick study).
         checks: the claims and whether they held.
         report: the markdown report written. figures: the PNGs written.
-        cpu_time: process CPU time of the whole study, s. quick: reduced durations.
+        cpu_time: process CPU time of the whole study, s.
+        part_times: (part, CPU time in s) in the order they ran.
+        quick: reduced durations.
     """
 
     fig4: Fig4Result
@@ -114,6 +116,7 @@ class Study003Result:
     report: Path
     figures: tuple[Path, ...]
     cpu_time: float
+    part_times: tuple[tuple[str, float], ...]
     quick: bool
 
     @property
@@ -353,9 +356,12 @@ def convergence_checks(items: Sequence[Convergence]) -> list[Check]:
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    lines = ['| ' + ' | '.join(header) + ' |', '|' + '|'.join('---' for _ in header) + '|']
-    lines += ['| ' + ' | '.join(row) + ' |' for row in rows]
-    return lines
+    """A markdown table; a '|' inside a cell (an absolute value) is escaped."""
+
+    def line(cells: Sequence[str]) -> str:
+        return '| ' + ' | '.join(cell.replace('|', '\\|') for cell in cells) + ' |'
+
+    return [line(header), '|' + '|'.join('---' for _ in header) + '|'] + [line(r) for r in rows]
 
 
 def _fig4_tables(result: Fig4Result) -> list[str]:
@@ -467,7 +473,7 @@ def report_markdown(fig4: Fig4Result, fig4_c4: Fig4Result | None, friction: Fric
                     stiffness: StiffnessResult, tracking: TrackingResult,
                     items: Sequence[Convergence],
                     checks: Sequence[Check], figures: dict[str, str], quick: bool,
-                    cpu_time: float) -> str:
+                    cpu_time: float, parts: dict[str, float] | None = None) -> str:
     """The report section (markdown), figures referenced by file name."""
     move = fig4.move
     lines = ['## Paper 003: torque feedback, joint impedance and tracking (offline)', '']
@@ -519,7 +525,9 @@ def report_markdown(fig4: Fig4Result, fig4_c4: Fig4Result | None, friction: Fric
         lines += ['']
     lines += ['### Checks', '']
     lines += [f'- {"PASS" if c.passed else "FAIL"}: {c.claim}: {c.measured}' for c in checks]
-    lines += ['', f'CPU time of the study: {cpu_time:.1f} s.', '']
+    split = ', '.join(f'{name} {value:.1f} s' for name, value in (parts or {}).items())
+    lines += ['', f'CPU time of the study: {cpu_time:.1f} s' + (f' ({split}).' if split else '.'),
+              '']
     return '\n'.join(lines)
 
 
@@ -542,6 +550,14 @@ def run_study_003(out: Path, quick: bool = False,
     from hvsa_sim.studies import p003_plots
 
     start = time.process_time()
+    parts: dict[str, float] = {}
+    mark = [start]
+
+    def lap(name: str) -> None:
+        now = time.process_time()
+        parts[name] = now - mark[0]
+        mark[0] = now
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     after = p003_fig4.FIT_WINDOW + 0.1 if quick else p003_fig4.AFTER
@@ -549,14 +565,17 @@ def run_study_003(out: Path, quick: bool = False,
     fig4 = p003_fig4.run_fig4('rectangular', after=after)
     fig4_c4 = None if quick else p003_fig4.run_fig4('c4', after=after)
     friction = p003_fig4.run_friction()
+    lap('Fig. 4')
     log('[2/3] link stiffness of laws 4 and 1 on panda_fj')
     configurations = p003_stiffness.CONFIGURATIONS
     simulate = (0,) if quick else tuple(range(len(configurations)))
     stiffness = p003_stiffness.run_stiffness(configurations, simulate)
+    lap('stiffness')
     log('[3/3] tracking with laws 1-3 on panda_fj')
     waypoints = p003_tracking.WAYPOINTS[:2] if quick else p003_tracking.WAYPOINTS
     hold = 0.3 if quick else p003_tracking.HOLD
     tracking = p003_tracking.run_tracking(waypoints, hold)
+    lap('tracking')
     items: list[Convergence] = []
     if not quick:
         log('      dt-halving check')
@@ -574,6 +593,7 @@ def run_study_003(out: Path, quick: bool = False,
         items.append(convergence('tracking (panda_fj)', p003_tracking.printed_numbers(tracking),
                                  p003_tracking.printed_numbers(fine_tracking), tracking.dt,
                                  DIGITS))
+        lap('dt halving')
     checks = (fig4_checks(fig4) + friction_checks(friction) + stiffness_checks(stiffness)
               + tracking_checks(tracking) + convergence_checks(items))
     names = {'fig4': 'p003_fig4.png', 'fig4_modes': 'p003_fig4_modes.png',
@@ -585,15 +605,17 @@ def run_study_003(out: Path, quick: bool = False,
     if fig4_c4 is not None:
         names['fig4_c4'] = 'p003_fig4_c4.png'
         figures.append(p003_plots.plot_fig4(fig4_c4, out / names['fig4_c4']))
+    lap('figures')
     cpu_time = time.process_time() - start
     text = report_markdown(fig4, fig4_c4, friction, stiffness, tracking, items, checks, names,
-                           quick, cpu_time)
+                           quick, cpu_time, parts)
     report = out / REPORT
     report.write_text(text)
     log('')
     log(text)
     return Study003Result(fig4, fig4_c4, friction, stiffness, tracking, tuple(items),
-                          tuple(checks), report, tuple(figures), cpu_time, quick)
+                          tuple(checks), report, tuple(figures), cpu_time, tuple(parts.items()),
+                          quick)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -31,6 +31,7 @@ EXECUTABLES = (
     'hvsa_cmd',
     'hvsa_demo',
     'hvsa_study',
+    'hvsa_study_003',
 )
 PYTHON_PACKAGES = ('hvsa_control', 'hvsa_sim')
 # Must match WRAPPER_MARKER in setup.py: it tells a pip wrapper from a console script.
