@@ -199,7 +199,8 @@ class RunFailed(HvsaError):
     """A process of the graph failed after the demo had started."""
 
 
-def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float | None) -> int:
+def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float | None,
+             with_003: bool = True) -> int:
     if out.exists():
         raise HvsaError(f'output folder {out} exists already; choose a new one')
     for name in laws:
@@ -265,6 +266,14 @@ def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float
               '## Checks', '']
     report += [f'- {"PASS" if c.passed else "FAIL"}: {c.claim}: {c.measured}' for c in checks]
     report += ['', '![runs](demo.png)', '']
+    if with_003:
+        print('paper 003 studies (offline, lwr_joint2 and panda_fj)', file=sys.stderr)
+        from hvsa_sim.study_003 import run_study_003
+        result = run_study_003(out / 'p003', log=lambda line: print(line, file=sys.stderr))
+        # The 003 report names its figures relative to its own folder.
+        section = result.report.read_text().replace('](p003_', '](p003/p003_')
+        report += [section, '']
+        checks = checks + list(result.checks)
     (out / 'report.md').write_text('\n'.join(report))
     print(text_table(list(ros.values()), windows))
     print()
@@ -302,6 +311,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         '0.1 ms (e.g. 0.001: ten times fewer round trips)')
     parser.add_argument('--offline', action='store_true',
                         help='run the offline study of all five scenarios instead')
+    parser.add_argument('--no-003', action='store_true',
+                        help='leave out the paper-003 studies (offline, about a minute)')
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: usage error (2) or --help (0)
@@ -315,7 +326,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, interrupted)
     try:
-        return run_demo(out, args.laws, args.storage, args.control_period)
+        return run_demo(out, args.laws, args.storage, args.control_period, not args.no_003)
     except RunFailed as exc:
         print(f'\nhvsa_demo: error: {exc}', file=sys.stderr)
         return 1

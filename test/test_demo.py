@@ -14,7 +14,7 @@ def test_demo_runs_the_graph_and_matches_the_offline_run(tmp_path):
     with claim_domain_id() as domain:
         proc = subprocess.run(
             [sys.executable, '-m', 'hvsa_sim.demo', '--out', str(out), '--laws',
-             'antagonistic_ii', '--control-period', '0.001'],
+             'antagonistic_ii', '--control-period', '0.001', '--no-003'],
             env=ros_env(domain, log_dir=tmp_path / 'ros_logs'), cwd=REPO,
             capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
