@@ -26,6 +26,13 @@ one is logged with its reason and counted, and the last valid reference stays in
 ``use_sim_time`` the node commands nothing until simulated time has started (a /clock message
 arrived).
 
+Delivery: with ``confirm_delivery`` (read-only, default false) the command, reference and
+diagnostics writers are ``GATED`` (reliable, transient-local, keep-last 1000) and never let a
+sample leave their history before every reliable reader has acknowledged it: the node waits for
+the acknowledgements about once per 500 to 1000 messages (about 5 ms each; ``AckGate`` in
+:mod:`hvsa_control.ros_io`). Recorded lockstep runs set it, so the recorder gets every sample
+even when it falls behind; in realtime it stays false, because a wait would delay commands.
+
 Parameters: ``scenario`` and ``law`` (read-only) select the robot, the controller model and the
 law; ``gains.<name>`` hold the law's gains (scalar, diagonal or row-major matrix as a double
 array) and may change at runtime, unless the new law would be invalid or would change the
@@ -57,8 +64,9 @@ from hvsa_control.errors import ConfigError, HvsaError, InputError, LawDomainErr
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import MeasuredState
 from hvsa_control.reference import Waypoint
-from hvsa_control.ros_io import CLOCK, declare, float_range, joint_state, make_executor
-from hvsa_control.ros_io import NameOrder, set_fifo_priority, SETPOINT, stamp_ns, STREAM
+from hvsa_control.ros_io import CLOCK, declare, float_range, GatedPublisher, joint_state
+from hvsa_control.ros_io import make_executor, NameOrder, set_fifo_priority
+from hvsa_control.ros_io import SETPOINT, stamp_ns, STREAM
 
 
 def _gain_value(value: Any) -> Any:
@@ -147,9 +155,16 @@ class ControllerNode(Node):
         self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self.clock_started = not self.use_sim_time
 
-        self.pub_command = self.create_publisher(JointState, topics.TORQUE_COMMAND, STREAM)
-        self.pub_reference = self.create_publisher(JointState, topics.REFERENCE, STREAM)
-        self.pub_diag = self.create_publisher(JointState, topics.DIAGNOSTICS, STREAM)
+        confirm = bool(self._declare(
+            'confirm_delivery', False, 'lockstep runs: before a command, reference or '
+            'diagnostics sample could leave its writer history unacknowledged, wait until '
+            'every reader has it (about 5 ms once per 500 to 1000 messages); keep false in '
+            'realtime',
+            read_only=True))
+        self.pub_command = GatedPublisher(self, JointState, topics.TORQUE_COMMAND, confirm,
+                                          STREAM)
+        self.pub_reference = GatedPublisher(self, JointState, topics.REFERENCE, confirm, STREAM)
+        self.pub_diag = GatedPublisher(self, JointState, topics.DIAGNOSTICS, confirm, STREAM)
         self.pub_refusals = self.create_publisher(String, topics.REFUSALS, SETPOINT)
         self.create_subscription(JointState, topics.LINK_STATE, self._state_handler(
             self.link_order, 0, topics.LINK_STATE), STREAM)

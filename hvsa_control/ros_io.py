@@ -3,19 +3,43 @@
 QoS of the hvsa topics (documented in the README):
 
 * state, command, reference, diagnostics (``STREAM``): reliable, volatile, keep-last 100. A
-  lockstep run must not lose a sample, and a reader that falls behind by more than 100 samples
-  (0.1 s at 1 kHz) gets the newest ones.
+  reader that falls behind by more than 100 samples (0.1 s at 1 kHz) gets the newest ones.
+* delivery of the recorded streams (``GATED``, :class:`AckGate`): a reliable keep-last writer
+  drops its oldest sample when it takes a new one, acknowledged or not, so a reader more than
+  ``depth`` samples behind misses samples without anyone knowing. Where nothing may be lost
+  (the simulator in lockstep, the controller with ``confirm_delivery``) the writers of the
+  recorded streams (states, spring, ``/clock``; command, reference, diagnostics) are created
+  with ``GATED`` -- reliable, transient-local, keep-last 1000 -- and publish through an
+  :class:`AckGate`, which waits (``Publisher.wait_for_all_acked``, at most
+  :data:`ACK_TIMEOUT` s) for every reliable reader's acknowledgements before a publish could
+  push an unacknowledged sample out. Transient-local keeps acknowledged samples in the history
+  (a volatile Fast DDS writer drops them), so the history stays full and Fast DDS sends a
+  heartbeat with every sample; readers then answer within about 5 ms. A volatile writer's
+  readers often answer only the periodic heartbeat, every 3 s. Volatile readers (every hvsa
+  node, the recorder) get no old samples from it; a transient-local reader that joins late
+  (e.g. ``ros2 topic echo``, which adapts to the writer) gets up to the last 1000. The gate
+  costs about 5 ms once per 500 to 1000 messages. Keep-all writers were not used: one holding
+  5000 unacknowledged samples (Fast DDS's resource limit) makes ``publish`` raise after its
+  ``max_blocking_time`` of 0.1 s instead of waiting. On the reader side the recorder reads
+  keep-all (bounded by the same 5000-sample limit): a reader whose application thread is
+  starved stops acknowledging instead of overwriting its queue, and a gated writer waits for
+  it. A gate wait that times out (a reader that hangs, or vanished without unmatching) is
+  warned about, naming the topic and its readers, and the writer goes on; whatever is then
+  lost the recorder counts. Without a gate (realtime) the writers use ``STREAM`` / ``CLOCK``.
 * setpoints (``SETPOINT``: trajectory, pretension, external_torque): reliable, volatile,
   keep-last 10. Volatile on purpose: a restarted controller must not replay an old trajectory.
   ``hvsa_cmd`` waits until the subscribers are matched before it publishes.
 * ``/clock`` (``CLOCK``): reliable, keep-last 1; it matches the best-effort reader of rclpy's
-  time source as well as reliable ones.
+  time source as well as reliable ones. The lockstep simulator's ``/clock`` writer is
+  ``GATED`` like its states.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import os
-from typing import Any, Sequence
+import time
+from typing import Any, Final, Sequence
 
 from builtin_interfaces.msg import Time
 import numpy as np
@@ -30,11 +54,22 @@ FloatArray = np.ndarray
 
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+GATED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                   reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SETPOINT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+#: Longest wait of an :class:`AckGate` for the readers' acknowledgements (s). Longer than Fast
+#: DDS's 3 s heartbeat period, which paces the acknowledgements of a reader whose full keep-all
+#: queue has room again; shorter than its 20 s lease after which a vanished reader is dropped.
+ACK_TIMEOUT: Final = 10.0
+
+#: Longest early wait of an :class:`AckGate` (s): a few times the readers' 5 ms answer delay.
+EARLY_WAIT: Final = 0.02
 
 
 def stamp(ns: int) -> Time:
@@ -160,3 +195,153 @@ def make_executor() -> Any:
     except Exception:  # noqa: BLE001  (an rclpy build without it)
         from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor()
+
+
+class AckGate:
+    """Decides when a reliable keep-last writer must wait for its readers' acknowledgements.
+
+    A keep-last writer of depth D keeps its last D samples; taking sample n + D pushes out
+    sample n whether or not every reliable reader has acknowledged it. The gate counts the
+    publishes since every sample was last known acknowledged (``unconfirmed``):
+
+    * hard wait: a publish that finds ``unconfirmed == D`` first waits until every sample is
+      acknowledged (at most ``timeout``), so no sample leaves the history unacknowledged;
+    * early waits: once the history has filled (a ``GATED`` writer then sends a heartbeat
+      with every sample, so readers answer within about 5 ms), a publish that finds
+      ``unconfirmed`` at D / 2, and every D / 20 publishes after that, waits at most
+      ``early_wait``. Success resets the count, so the hard wait is rarely reached; a failed
+      one costs only its time, and the samples published meanwhile carry fresh heartbeats --
+      which matters because a heartbeat lost in a busy transport is otherwise repeated only
+      every 3 s.
+
+    Pure logic: ``wait(timeout_s) -> bool`` does the waiting (``True``: everything published
+    so far was acknowledged), so the gate can be tested without a middleware.
+
+    Args:
+        depth: history depth of the writer (samples), >= 1.
+        wait: blocks until all published samples are acknowledged or ``timeout_s`` passed.
+        timeout: longest hard wait (s).
+        enabled: ``False`` makes :meth:`before_publish` count only (realtime: timing first).
+        early_wait: longest early wait (s).
+        clock: monotonic time source (s), for the waited-time statistics.
+    """
+
+    def __init__(self, depth: int, wait: Callable[[float], bool], timeout: float = ACK_TIMEOUT,
+                 enabled: bool = True, early_wait: float = EARLY_WAIT,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        if depth < 1:
+            raise HvsaError(f'AckGate: depth must be >= 1, got {depth}')
+        self.depth = depth
+        self.timeout = timeout
+        self.enabled = enabled
+        self.early_wait = early_wait
+        self.early_from = max(1, depth // 2)
+        self.early_every = max(1, depth // 20)
+        self._wait = wait
+        self._clock = clock
+        self.unconfirmed = 0  # publishes since every sample was last known acknowledged
+        self.published = 0
+        self.waits = 0  # hard waits
+        self.early_waits = 0
+        self.timeouts = 0
+        self.waited_s = 0.0
+        self.longest_s = 0.0
+
+    def _timed_wait(self, timeout: float) -> bool:
+        start = self._clock()
+        ok = bool(self._wait(timeout))
+        waited = self._clock() - start
+        self.waited_s += waited
+        self.longest_s = max(self.longest_s, waited)
+        return ok
+
+    def before_publish(self) -> bool:
+        """Call right before each publish; waits if the publish could overwrite a sample.
+
+        Returns:
+            ``False`` if a hard wait timed out (samples may be overwritten unacknowledged
+            now), else ``True``.
+        """
+        ok = True
+        if self.enabled and self.unconfirmed >= self.depth:
+            self.waits += 1
+            ok = self._timed_wait(self.timeout)
+            if not ok:
+                self.timeouts += 1
+            self.unconfirmed = 0  # waited (or gave up): count the next depth from here
+        elif (self.enabled and self.published >= self.depth
+              and self.unconfirmed >= self.early_from
+              and (self.unconfirmed - self.early_from) % self.early_every == 0):
+            self.early_waits += 1
+            if self._timed_wait(self.early_wait):
+                self.unconfirmed = 0
+        self.unconfirmed += 1
+        self.published += 1
+        return ok
+
+    def flush(self) -> bool:
+        """Wait (at most ``timeout``) until everything published is acknowledged.
+
+        Returns:
+            ``False`` if the wait timed out, else ``True`` (also when disabled or nothing is
+            unconfirmed).
+        """
+        if not self.enabled or not self.unconfirmed:
+            return True
+        self.waits += 1
+        ok = self._timed_wait(self.timeout)
+        if not ok:
+            self.timeouts += 1
+        self.unconfirmed = 0
+        return ok
+
+
+class GatedPublisher:
+    """A publisher whose publishes go through an :class:`AckGate` (adapter over rclpy).
+
+    Args:
+        node: the node creating the publisher (also for the reader names in the warning).
+        msg_type: message class.
+        topic: topic name.
+        enabled: gate on: created with ``GATED``; off: with ``qos``, and never waits.
+        qos: profile when the gate is off.
+        timeout: longest single wait (s).
+    """
+
+    def __init__(self, node: Any, msg_type: Any, topic: str, enabled: bool, qos: QoSProfile,
+                 timeout: float = ACK_TIMEOUT) -> None:
+        from rclpy.duration import Duration
+
+        publisher = node.create_publisher(msg_type, topic, GATED if enabled else qos)
+        self.node = node
+        self.publisher = publisher
+        self.topic = publisher.topic_name
+
+        def wait(seconds: float) -> bool:
+            return bool(publisher.wait_for_all_acked(Duration(seconds=seconds)))
+
+        self.gate = AckGate(publisher.qos_profile.depth, wait, timeout, enabled)
+
+    def publish(self, msg: Any) -> None:
+        """Publish ``msg``, first waiting for the readers if the gate says so."""
+        if not self.gate.before_publish():
+            self._warn('publishing on, so a reader that is stuck may miss samples (a '
+                       'recorder counts what it missed)')
+        self.publisher.publish(msg)
+
+    def flush(self) -> None:
+        """Wait until every sample published so far is acknowledged (before the writer goes
+        away: a reliable reader still missing samples could not get them any more)."""
+        if not self.gate.flush():
+            self._warn('giving up; a reader that is stuck may lack the last samples')
+
+    def _warn(self, consequence: str) -> None:
+        readers = sorted({f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in
+                          self.node.get_subscriptions_info_by_topic(self.topic)})
+        self.node.get_logger().warning(
+            f'{self.topic}: not every reader acknowledged the samples published within '
+            f'{self.gate.timeout} s (readers: {", ".join(readers) or "none"}; '
+            f'{self.gate.timeouts} such timeout(s) so far); {consequence}')
+
+    def get_subscription_count(self) -> int:
+        return int(self.publisher.get_subscription_count())

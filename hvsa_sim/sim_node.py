@@ -16,6 +16,12 @@ Modes:
 
 * ``lockstep``: deterministic co-simulation. The node publishes the state for step k and waits
   for the command stamped with that state's time before it integrates the next control period.
+  Nothing it publishes is lost to a slow reader: its state, spring and ``/clock`` writers are
+  ``GATED`` (reliable, transient-local, keep-last 1000), and before a sample could push an
+  unacknowledged one out of a writer's history the node waits until every reliable reader
+  (the recorder too) has acknowledged them (``AckGate`` in :mod:`hvsa_control.ros_io`; about
+  5 ms once per 500 to 1000 steps; a wait longer than ``ACK_TIMEOUT`` is warned about, naming
+  the readers, and stepping goes on).
   It starts once ``min_subscribers`` readers of both state topics and a writer of
   ``motor/torque_command`` are matched. No valid command within ``lockstep_timeout`` (wall
   seconds) stops the simulation with a fault message naming the time and the state it stopped
@@ -53,9 +59,9 @@ from sensor_msgs.msg import JointState
 from hvsa_control import topics
 from hvsa_control.clock import nanoseconds, seconds
 from hvsa_control.errors import HvsaError, InputError
-from hvsa_control.ros_io import CLOCK, declare, float_range, int_range, joint_state
-from hvsa_control.ros_io import make_executor, NameOrder, set_fifo_priority, SETPOINT, stamp
-from hvsa_control.ros_io import stamp_ns, STREAM
+from hvsa_control.ros_io import CLOCK, declare, float_range, GatedPublisher, int_range
+from hvsa_control.ros_io import joint_state, make_executor, NameOrder
+from hvsa_control.ros_io import set_fifo_priority, SETPOINT, stamp, stamp_ns, STREAM
 from hvsa_sim.scenario import load_scenario, Scenario
 
 MODES = ('lockstep', 'realtime')
@@ -127,10 +133,12 @@ class SimNode(Node):
         self.periods: list[float] = []
         self.ages: list[int] = []
 
-        self.pub_link = self.create_publisher(JointState, topics.LINK_STATE, STREAM)
-        self.pub_motor = self.create_publisher(JointState, topics.MOTOR_STATE, STREAM)
-        self.pub_spring = self.create_publisher(JointState, topics.SPRING_STATE, STREAM)
-        self.pub_clock = self.create_publisher(Clock, '/clock', CLOCK)
+        # Lockstep: no state sample may leave a writer's history before every reader has it.
+        gated = self.mode == 'lockstep'
+        self.pub_link = GatedPublisher(self, JointState, topics.LINK_STATE, gated, STREAM)
+        self.pub_motor = GatedPublisher(self, JointState, topics.MOTOR_STATE, gated, STREAM)
+        self.pub_spring = GatedPublisher(self, JointState, topics.SPRING_STATE, gated, STREAM)
+        self.pub_clock = GatedPublisher(self, Clock, '/clock', gated, CLOCK)
         self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command, STREAM)
         self.create_subscription(JointState, topics.EXTERNAL_TORQUE, self._on_torque, SETPOINT)
         self.get_logger().info(
@@ -338,6 +346,10 @@ class SimNode(Node):
         if sim.k % self.publish_every == 0:
             self.pub_spring.publish(joint_state(ns, self.tendon_names, outputs.elongation, None,
                                                 outputs.force))
+        if self.steps and sim.k >= self.steps:
+            # The final state: every reader gets everything before this writer goes away.
+            for publisher in (self.pub_clock, self.pub_link, self.pub_motor, self.pub_spring):
+                publisher.flush()
         self.waiting_since = time.monotonic()
 
     def _finish(self, code: int, message: str) -> None:
@@ -367,6 +379,13 @@ class SimNode(Node):
             'real_time_factor': self.sim.now / wall if wall > 0 else None,
             'control_period_s': self.scenario.control_period, 'dt_s': self.scenario.dt,
             'stale_periods': self.stale, 'rejected_inputs': self.rejected}
+        gates = [p.gate for p in (self.pub_link, self.pub_motor, self.pub_spring,
+                                  self.pub_clock)]
+        summary.update({'ack_waits': sum(g.waits for g in gates),
+                        'ack_early_waits': sum(g.early_waits for g in gates),
+                        'ack_wait_s': sum(g.waited_s for g in gates),
+                        'ack_wait_max_s': max(g.longest_s for g in gates),
+                        'ack_timeouts': sum(g.timeouts for g in gates)})
         period = self.scenario.control_period
         # Statistics over the whole run and without its first WARMUP_S of simulated time
         # (first callbacks of freshly started processes).
