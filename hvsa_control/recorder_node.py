@@ -20,6 +20,11 @@ Parameters (all read-only: they are read once at start):
     ``/clock:rosgraph_msgs/msg/Clock``. ``/clock`` is in the default list because a bag of a
     simulated run is only replayable in sim time with it; if nothing publishes ``/clock`` its
     connection simply stays empty.
+``segment_duration`` (double, default 5.0)
+    Seconds of recording wall time after which the bag's segment is closed and a new one
+    begun (0: never by time). A killed recorder loses at most the open segment.
+``segment_size`` (integer, default 0)
+    Bytes of message data after which the segment is closed (0: no size bound).
 ``executor`` (string, default ``'events'``)
     ``'events'`` (``rclpy.experimental.EventsExecutor``) or ``'single_threaded'``
     (``rclpy.executors.SingleThreadedExecutor``). If the events executor cannot be built the
@@ -30,22 +35,45 @@ Timestamps: each message is stamped with the time its callback runs, read from t
 ``use_sim_time:=true`` (0 until the first ``/clock`` message arrives). The message's own header
 is not used.
 
-QoS of every subscription: reliable, volatile, keep-last with depth :data:`QUEUE_DEPTH` (1000
-messages, i.e. 1 s of a 1 kHz topic), so a burst or a slow disk write does not drop samples in
-the reader. A volatile reader matches volatile and transient-local writers; a best-effort
+QoS of every subscription: reliable, volatile, keep-all. A keep-all reader never overwrites a
+sample it has not handed over: when its queue is full (Fast DDS's resource limit, 5000 samples)
+it stops acknowledging, so a writer that waits for acknowledgements (the lockstep simulator, a
+controller with ``confirm_delivery``; see :mod:`hvsa_control.ros_io`) waits for the recorder
+instead of losing samples, and any other reliable writer retransmits what is still in its
+history. A volatile reader matches volatile and transient-local writers; a best-effort
 publisher does not match a reliable reader and is *not* recorded -- the recorder logs a warning
-naming the topic when it sees one. Exception: the topics in :data:`BEST_EFFORT_TOPICS`
-(``/clock``) are read best-effort, because clock publishers commonly publish best-effort
-(rclcpp's ``ClockQoS``, ``ros2 bag play --clock``) and a best-effort reader matches both kinds.
+naming the topic when it sees one. Exception: the topics in :data:`ADAPTIVE_TOPICS`
+(``/clock``) are read reliably while their publishers are reliable (``hvsa_sim``'s is) and
+best-effort once one offers best-effort, because clock publishers commonly publish best-effort
+(rclcpp's ``ClockQoS``, ``ros2 bag play --clock``): the reader starts best-effort if such a
+publisher is known at start, and a reliable reader that meets one is replaced by a best-effort
+reader (which matches both kinds, and may lose messages a busy transport drops; they are
+counted as missed).
+
+Delivery accounting: each callback also gets the message info, whose
+``publication_sequence_number`` numbers the samples of each writer 1, 2, 3, ...; a jump means
+samples this recorder never got (a writer history that overwrote them, a best-effort drop).
+:class:`hvsa_control.recording.SequenceTracker` counts them per topic (exact with one writer
+per topic, a lower bound with several). The counts go into ``metadata.yaml`` custom_data as
+``hvsa.recorder.<topic>.received`` and ``hvsa.recorder.<topic>.missed``, into the journal at
+each rotation, and into the exit log line; a topic with missed messages is also warned about
+when the recorder stops. ``hvsa_control.bagio.read_bag`` reports such a bag loudly.
+
+Split bag: the bag directory holds one storage file per segment (``<bag>_0.mcap``,
+``<bag>_1.mcap``, ...; layout in :mod:`hvsa_control.recording`); a clean stop writes one rosbag2
+``metadata.yaml`` listing every segment. Each closed segment is complete on disk, so after a
+SIGKILL (or a crash, or power loss) every closed segment stays readable and only the open one
+(at most ``segment_duration`` s) is lost; ``read_bag`` and ``hvsa_analyze`` read such an
+unfinished bag and say which segment was lost.
 
 Stopping: SIGINT and SIGTERM both set a flag (rclpy's own signal handlers are not installed, so
 no KeyboardInterrupt can land inside a half-done write); the spin loop sees it within
-:data:`POLL_PERIOD` s, drains what the middleware has already received (until it has been quiet
-for :data:`DRAIN_QUIET_SPINS` spins of :data:`DRAIN_SPIN_TIMEOUT` s, at most
-:data:`DRAIN_LIMIT` s), then closes the writer, which writes the MCAP footer or commits the
-sqlite3 transaction and writes ``metadata.yaml``. Further signals while stopping are ignored.
-A bag that is not closed is not usable (sqlite3 keeps no message, MCAP has no footer), so
-SIGKILL loses the recording.
+:data:`POLL_PERIOD` s, drains what the middleware had already received (until, on every topic
+still delivering, a message received after the signal is written, or it has been quiet for
+:data:`DRAIN_QUIET_SPINS` spins of :data:`DRAIN_SPIN_TIMEOUT` s; at most :data:`DRAIN_LIMIT` s),
+then closes the last segment (MCAP footer or sqlite3 commit) and writes
+``metadata.yaml``. Further signals while stopping are ignored. SIGKILL loses only the segment
+that was open.
 
 Exit codes: 0 after a clean stop, :data:`EXIT_CONFIG` (2) when a parameter is refused (nothing
 is created then); anything unexpected raises (exit code 1).
@@ -57,6 +85,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 import importlib
+import inspect
 import json
 from pathlib import Path
 import re
@@ -64,7 +93,7 @@ import signal
 import sys
 import time
 from types import FrameType
-from typing import Final, Protocol
+from typing import Any, Final, Protocol
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
@@ -79,19 +108,24 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSPolicyKind
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rosbags.interfaces import Connection
+from rclpy.subscription import Subscription
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer
-from rosbags.rosbag2 import WriterError
 from rosbags.typesys import get_typestore
 from rosbags.typesys import Stores
 from rosbags.typesys.store import Typestore
 
 from hvsa_control import topics
 from hvsa_control.errors import ConfigError
+from hvsa_control.recording import delivery_custom_data
+from hvsa_control.recording import RecordingError
+from hvsa_control.recording import SegmentedBagWriter
+from hvsa_control.recording import SequenceTracker
+from hvsa_control.recording import TopicDelivery
 
 #: Default node name.
 NODE_NAME: Final = topics.RECORDER_NODE
@@ -113,11 +147,18 @@ EXECUTORS: Final = ('events', 'single_threaded')
 #: namespaced).
 CLOCK_ENTRY: Final = '/clock:rosgraph_msgs/msg/Clock'
 
-#: Resolved topics read best-effort instead of reliable (see the module docstring).
-BEST_EFFORT_TOPICS: Final = frozenset({'/clock'})
+#: Resolved topics read best-effort once a publisher offers only that (see the module
+#: docstring).
+ADAPTIVE_TOPICS: Final = frozenset({'/clock'})
 
-#: Reader queue depth of every subscription (messages).
-QUEUE_DEPTH: Final = 1000
+#: Default ``segment_duration`` (s of wall time).
+SEGMENT_DURATION: Final = 5.0
+
+#: Signature rclpy inspects to decide that a callback takes the message info too.
+_WITH_INFO: Final = inspect.Signature([
+    inspect.Parameter('message', inspect.Parameter.POSITIONAL_ONLY),
+    inspect.Parameter('info', inspect.Parameter.POSITIONAL_ONLY),
+])
 
 #: Longest wait of one spin while recording (s): how late a signal can be noticed.
 POLL_PERIOD: Final = 0.1
@@ -128,8 +169,9 @@ DRAIN_SPIN_TIMEOUT: Final = 0.05
 #: Draining ends after this many consecutive spins that wrote nothing.
 DRAIN_QUIET_SPINS: Final = 3
 
-#: Draining ends after this long even if messages keep coming (s).
-DRAIN_LIMIT: Final = 2.0
+#: Draining ends after this long even if the backlog is not written yet (s); generous, since a
+#: keep-all reader queue holds up to 5000 messages per topic and the machine may be busy.
+DRAIN_LIMIT: Final = 30.0
 
 #: Exit code for a refused parameter.
 EXIT_CONFIG: Final = 2
@@ -329,6 +371,21 @@ class Recorder(Node):
         executor = self._declare_string(
             'executor', 'events',
             'Executor: events (rclpy.experimental.EventsExecutor) or single_threaded.')
+        segment_duration = self._declare(
+            'segment_duration', SEGMENT_DURATION,
+            'Seconds of recording wall time per bag segment (0: no time bound); a killed '
+            'recorder loses at most the open segment.')
+        segment_size = self._declare(
+            'segment_size', 0, 'Bytes of message data per bag segment (0: no size bound).')
+        if (not isinstance(segment_duration, (int, float)) or isinstance(segment_duration, bool)
+                or not 0.0 <= segment_duration < 1e9):
+            raise ConfigError('segment_duration', f'must be seconds >= 0, got '
+                              f'{segment_duration!r}')
+        if not isinstance(segment_size, int) or isinstance(segment_size, bool) \
+                or segment_size < 0:
+            raise ConfigError('segment_size', f'must be bytes >= 0, got {segment_size!r}')
+        self.segment_duration = float(segment_duration)
+        self.segment_size = segment_size
 
         scenario = self._declare_string(
             'scenario', '',
@@ -352,9 +409,13 @@ class Recorder(Node):
         self.topics = self._resolve_topics(entries)
         self.path = output_path(output, now or datetime.now())
 
-        self._writer: Writer | None = None
-        self._connections: dict[str, Connection] = {}
+        self._writer: SegmentedBagWriter | None = None
         self.counts: dict[str, int] = {name: 0 for name in self.topics}
+        self.trackers = {name: SequenceTracker() for name in self.topics}
+        self.writers: dict[str, int] = {name: 0 for name in self.topics}
+        self.received_ns: dict[str, int] = {name: 0 for name in self.topics}
+        self._readers: dict[str, Subscription] = {}
+        self._to_best_effort: set[str] = set()
         self.written = 0
 
     def _declare_string(self, name: str, default: str, description: str) -> str:
@@ -423,55 +484,98 @@ class Recorder(Node):
         Raises:
             ConfigError: the output directory appeared since the parameters were checked.
         """
+        writer = SegmentedBagWriter(
+            self.path, self.storage_name, self.topics, self.typestore, version=BAG_VERSION,
+            custom_data=self.custom_data, segment_duration=self.segment_duration,
+            segment_size=self.segment_size, status=self.delivery_custom_data)
         try:
-            writer = Writer(self.path, version=BAG_VERSION, storage_plugin=self.storage_plugin)
             writer.open()
-        except WriterError as error:
+        except RecordingError as error:
             raise ConfigError('output', str(error)) from None
         self._writer = writer
-        for name, msgtype in self.topics.items():
-            connection = writer.add_connection(name, msgtype, typestore=self.typestore)
-            self._connections[name] = connection
-            qos = QoSProfile(
-                history=HistoryPolicy.KEEP_LAST,
-                depth=QUEUE_DEPTH,
-                reliability=(ReliabilityPolicy.BEST_EFFORT if name in BEST_EFFORT_TOPICS
-                             else ReliabilityPolicy.RELIABLE),
-                durability=DurabilityPolicy.VOLATILE,
-            )
-            self.create_subscription(
-                message_class(msgtype), name, self._make_callback(connection), qos, raw=True,
-                event_callbacks=SubscriptionEventCallbacks(
-                    incompatible_qos=self._make_incompatible_callback(name),
-                    matched=self._make_matched_callback(name),
-                ),
-            )
+        for name in self.topics:
+            best_effort = name in ADAPTIVE_TOPICS and any(
+                info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                for info in self.get_publishers_info_by_topic(name))
+            self._subscribe(name, best_effort)
         self.get_logger().info(
             f'recording {len(self.topics)} topics to {self.path} ({self.storage_name}, '
-            f'rosbag2 v{BAG_VERSION}): '
+            f'rosbag2 v{BAG_VERSION}, segments of {self.segment_duration:g} s'
+            f'{f" or {self.segment_size} bytes" if self.segment_size else ""}): '
             + ', '.join(f'{name} [{msgtype}]' for name, msgtype in self.topics.items()))
 
-    def _make_callback(self, connection: Connection) -> Callable[[bytes], None]:
+    def _subscribe(self, name: str, best_effort: bool) -> None:
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_ALL,
+            reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
+                         else ReliabilityPolicy.RELIABLE),
+            durability=DurabilityPolicy.VOLATILE,
+        )
+        self._readers[name] = self.create_subscription(
+            message_class(self.topics[name]), name, self._make_callback(name), qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(
+                incompatible_qos=self._make_incompatible_callback(name),
+                matched=self._make_matched_callback(name),
+            ),
+        )
+
+    def _make_callback(self, topic: str) -> Callable[..., None]:
         writer = self._writer
         assert writer is not None
         clock = self.get_clock()
         counts = self.counts
-        topic = connection.topic
+        tracker = self.trackers[topic]
+        writers = self.writers
+        received_ns = self.received_ns
 
-        def on_message(data: bytes) -> None:
-            # Stamp: receive time on the node clock (ns); sim time with use_sim_time.
+        def on_message(*args: object) -> None:
+            # rclpy's SingleThreadedExecutor calls this with (message, info); rclpy 7.1's
+            # EventsExecutor with one (message, info) tuple. Both are taken.
+            pair: Any = args[0] if len(args) == 1 else args
+            data: bytes = pair[0]
+            info: Mapping[str, Any] = pair[1]
             if self._writer is None:
                 return
-            writer.write(connection, clock.now().nanoseconds, data)
+            # Stamp: receive time on the node clock (ns); sim time with use_sim_time.
+            writer.write(topic, clock.now().nanoseconds, data)
+            tracker.observe(info.get('publication_sequence_number'), writers[topic])
+            received_ns[topic] = info.get('received_timestamp') or 0
             counts[topic] += 1
             self.written += 1
 
+        # rclpy passes the message info to a callback whose signature takes two arguments.
+        on_message.__signature__ = _WITH_INFO  # type: ignore[attr-defined]
         return on_message
+
+    def delivery(self) -> dict[str, TopicDelivery]:
+        """Messages received and known missed per topic so far."""
+        return {name: TopicDelivery(t.received, t.missed) for name, t in self.trackers.items()}
+
+    def delivery_custom_data(self) -> dict[str, str]:
+        """:meth:`delivery` as custom_data entries."""
+        return delivery_custom_data(self.delivery())
+
+    def housekeeping(self) -> None:
+        """Close the open segment if it is due, switch readers to best-effort where asked
+        (called from the spin loop, outside any callback)."""
+        if self._writer is not None:
+            self._writer.maybe_rotate()
+        for name in sorted(self._to_best_effort):
+            self._to_best_effort.discard(name)
+            self.destroy_subscription(self._readers.pop(name))
+            self._subscribe(name, best_effort=True)
+            self.get_logger().info(f'{name}: reading best-effort from now on')
 
     def _make_incompatible_callback(
         self, topic: str,
     ) -> Callable[[QoSRequestedIncompatibleQoSInfo], None]:
         def on_incompatible(info: QoSRequestedIncompatibleQoSInfo) -> None:
+            if topic in ADAPTIVE_TOPICS and info.last_policy_kind == QoSPolicyKind.RELIABILITY:
+                self.get_logger().info(
+                    f'a publisher on {topic} offers best-effort only; switching its reader to '
+                    'best-effort (messages a busy transport drops are counted as missed)')
+                self._to_best_effort.add(topic)
+                return
             self.get_logger().warning(
                 f'a publisher on {topic} offers QoS incompatible with this reader '
                 f'(policy id {info.last_policy_kind}); its messages are NOT recorded')
@@ -480,6 +584,7 @@ class Recorder(Node):
 
     def _make_matched_callback(self, topic: str) -> Callable[[QoSSubscriptionMatchedInfo], None]:
         def on_matched(info: QoSSubscriptionMatchedInfo) -> None:
+            self.writers[topic] = info.current_count
             self.get_logger().info(
                 f'matched publishers on {topic}: {info.current_count} '
                 f'(change {info.current_count_change:+d})')
@@ -494,12 +599,18 @@ class Recorder(Node):
         writer, self._writer = self._writer, None
         if writer is None:
             return
-        for key, value in self.custom_data.items():
-            writer.set_custom_data(key, value)
-        writer.close()
+        delivery = self.delivery()
+        writer.close(delivery_custom_data(delivery))
         per_topic = ', '.join(f'{name}: {count}' for name, count in self.counts.items())
+        missed = {name: d.missed for name, d in delivery.items() if d.missed}
         self.get_logger().info(
-            f'wrote {self.written} messages to {self.path}; per topic: {per_topic}')
+            f'wrote {self.written} messages to {self.path} in {len(writer.files)} '
+            f'segment(s); per topic: {per_topic}; missed: '
+            + (', '.join(f'{name}: {count}' for name, count in missed.items()) or 'none'))
+        for name, count in missed.items():
+            self.get_logger().warning(
+                f'{name}: {count} message(s) were published but never reached this recorder '
+                f'({delivery[name].received} received); the bag lacks them')
 
 
 def scenario_custom_data(scenario: str, label: str = '') -> dict[str, str]:
@@ -519,18 +630,28 @@ def scenario_custom_data(scenario: str, label: str = '') -> dict[str, str]:
             'hvsa.scenario_yaml': json.dumps(loaded.to_mapping())}
 
 
-def drain(executor: _Executor, recorder: Recorder) -> None:
-    """Spin until the middleware has handed over everything it received.
+def drain(executor: _Executor, recorder: Recorder, since_ns: int) -> None:
+    """Spin until everything the middleware had received at ``since_ns`` is written.
 
-    Ends after :data:`DRAIN_QUIET_SPINS` consecutive spins that wrote nothing, or after
-    :data:`DRAIN_LIMIT` s if publishers keep sending.
+    A topic's backlog is written once a message it received at or after ``since_ns`` (system
+    time, ns; the message info's ``received_timestamp``) is; draining ends when every topic
+    that delivered anything while draining is that far, after :data:`DRAIN_QUIET_SPINS`
+    consecutive spins that wrote nothing, or after :data:`DRAIN_LIMIT` s.
     """
     deadline = time.monotonic() + DRAIN_LIMIT
     quiet = 0
+    start = dict(recorder.counts)
     while quiet < DRAIN_QUIET_SPINS and time.monotonic() < deadline:
         before = recorder.written
         executor.spin_once(timeout_sec=DRAIN_SPIN_TIMEOUT)
         quiet = quiet + 1 if recorder.written == before else 0
+        busy = [t for t, n in recorder.counts.items() if n != start[t]]
+        if busy and all(recorder.received_ns[t] >= since_ns for t in busy):
+            return  # caught up on every topic that had a backlog
+    if quiet < DRAIN_QUIET_SPINS:
+        recorder.get_logger().warning(
+            f'the backlog was not written after {DRAIN_LIMIT} s of draining; closing the bag '
+            'anyway, without the rest')
 
 
 def main(args: list[str] | None = None) -> int:
@@ -548,9 +669,11 @@ def main(args: list[str] | None = None) -> int:
         recorder.get_logger().info(f'executor: {kind}; stop with SIGINT or SIGTERM')
         while not stop.requested and recorder.context.ok():
             executor.spin_once(timeout_sec=POLL_PERIOD)
+            recorder.housekeeping()
+        since_ns = time.time_ns()
         reason = stop.signal_name or 'context shut down'
         recorder.get_logger().info(f'{reason}: draining, closing the bag')
-        drain(executor, recorder)
+        drain(executor, recorder, since_ns)
     except ConfigError as error:
         rclpy.logging.get_logger(NODE_NAME).error(f'refused parameter {error}')
         exit_code = EXIT_CONFIG
