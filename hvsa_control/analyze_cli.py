@@ -1,4 +1,8 @@
-"""``hvsa_analyze``: a side-by-side metrics table and overlaid figures from rosbag2 bags."""
+"""``hvsa_analyze``: a side-by-side metrics table and overlaid figures from rosbag2 bags.
+
+A bag that lacks messages (the recorder missed some, or it was killed and a segment is lost)
+is still analysed, with a warning per problem on stderr; ``--complete`` refuses it (exit 2).
+"""
 
 from __future__ import annotations
 
@@ -6,10 +10,11 @@ import argparse
 from pathlib import Path
 import sys
 from typing import Sequence
+import warnings
 
 from hvsa_control.analysis import compute_metrics, markdown_table, text_table, Windows
 from hvsa_control.analysis import windows_from_bag
-from hvsa_control.bagio import read_bag
+from hvsa_control.bagio import IncompleteBagWarning, read_bag
 from hvsa_control.errors import HvsaError
 
 
@@ -22,13 +27,20 @@ def build_parser() -> argparse.ArgumentParser:
                         help='s; default: the scenario stored in the bag, else 2 4')
     parser.add_argument('--settle-window', type=float, help='s; default 0.5')
     parser.add_argument('--force-time', type=float, help='s; default 1.9')
+    parser.add_argument('--complete', action='store_true',
+                        help='refuse a bag that lacks messages (exit 2) instead of warning')
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        bags = [read_bag(Path(p)) for p in args.bags]
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', IncompleteBagWarning)  # reported below
+            bags = [read_bag(Path(p), complete=args.complete) for p in args.bags]
+        for bag in bags:
+            for problem in bag.health.problems:
+                print(f'hvsa_analyze: warning: {bag.path}: {problem}', file=sys.stderr)
         base = windows_from_bag(bags[0])
         windows = Windows(
             tuple(args.tracking_window) if args.tracking_window else base.tracking,

@@ -17,6 +17,14 @@ One layout for offline and ROS runs (topics in :mod:`hvsa_control.topics`):
   ``position`` holds their values (stamped, self-describing).
 
 Analysis uses the header stamps (the simulated time), not the bag's receive times.
+
+Bags are read whole or split (several storage files listed in one ``metadata.yaml``, as
+``hvsa_recorder`` writes them). A recording that was not stopped cleanly (no ``metadata.yaml``)
+is read from its closed segments (:mod:`hvsa_control.recording`). Every bag read gets a
+:class:`BagHealth`: whether it was closed, the recorder's per-topic counts of messages it
+received and knew it missed, and, checked independently, samples missing from the evenly
+stamped state topics. :func:`read_bag` warns (:class:`IncompleteBagWarning`) about a bag with
+any problem, or refuses it with ``complete=True``.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
+import warnings
 
 import numpy as np
 from rosbags.highlevel import AnyReader
@@ -33,6 +42,10 @@ import yaml
 
 from hvsa_control import topics
 from hvsa_control.errors import HvsaError
+from hvsa_control.recording import parse_delivery, TopicDelivery, unfinished_bag
+
+#: Topics whose stamps must be evenly spaced (one sample per period); a wider step is a hole.
+EVEN_TOPICS = (topics.LINK_STATE, topics.MOTOR_STATE)
 
 FloatArray = np.ndarray
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
@@ -40,6 +53,10 @@ STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 
 class BagError(HvsaError):
     """A bag could not be written or read; the message says which and why."""
+
+
+class IncompleteBagWarning(UserWarning):
+    """A bag was read but lacks messages (missed by the recorder, or a lost segment)."""
 
 
 def typestore() -> Any:
@@ -175,6 +192,58 @@ def align(a: Series, b: Series) -> tuple[FloatArray, FloatArray, FloatArray]:
     return np.intersect1d(np.round(a.t, 9), np.round(b.t, 9), return_indices=True)
 
 
+def stamp_holes(t: FloatArray) -> int:
+    """Samples missing from stamps that should be evenly spaced (s, any order).
+
+    The period is the median step between distinct stamps; a step of n periods (n >= 2,
+    rounded) means n - 1 samples are missing.
+    """
+    ns = np.unique(np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64))
+    if len(ns) < 3:
+        return 0
+    steps = np.diff(ns)
+    period = float(np.median(steps))
+    wide = steps[steps > 1.5 * period]
+    return int(np.sum(np.round(wide / period) - 1))
+
+
+@dataclass(frozen=True)
+class BagHealth:
+    """Whether a bag holds everything that was sent.
+
+    Attributes:
+        closed: the recording was stopped cleanly (``metadata.yaml`` exists).
+        unfinished: what was kept and lost of a bag that was not closed ('' if closed).
+        delivery: recorder's counts per absolute topic (empty for offline bags).
+        holes: samples missing per relative topic of :data:`EVEN_TOPICS`, from the stamps.
+    """
+
+    closed: bool = True
+    unfinished: str = ''
+    delivery: dict[str, TopicDelivery] = field(default_factory=dict)
+    holes: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def missed(self) -> int:
+        """Messages the recorder knew it missed, over all topics."""
+        return sum(d.missed for d in self.delivery.values())
+
+    @property
+    def problems(self) -> list[str]:
+        """One sentence per problem; empty for a complete bag."""
+        found = [self.unfinished] if not self.closed else []
+        found += [f'{topic}: the recorder missed {d.missed} of {d.received + d.missed} '
+                  'message(s) published while it was recording'
+                  for topic, d in self.delivery.items() if d.missed]
+        found += [f'{topic}: {n} sample(s) missing (holes in the evenly spaced stamps)'
+                  for topic, n in self.holes.items() if n]
+        return found
+
+    @property
+    def complete(self) -> bool:
+        return not self.problems
+
+
 @dataclass
 class BagData:
     """All hvsa topics of one bag."""
@@ -182,6 +251,7 @@ class BagData:
     path: Path
     series: dict[str, Series]
     custom: dict[str, str]
+    health: BagHealth = field(default_factory=BagHealth)
 
     @property
     def label(self) -> str:
@@ -208,32 +278,48 @@ def _custom_data(path: Path) -> dict[str, str]:
     return {str(k): str(v) for k, v in (info.get('custom_data') or {}).items()}
 
 
-def read_bag(path: Path | str, wanted: Iterable[str] | None = None) -> BagData:
+def read_bag(path: Path | str, wanted: Iterable[str] | None = None,
+             complete: bool = False) -> BagData:
     """Read the hvsa topics of a bag (any namespace), keyed by their relative names.
 
     Args:
-        path: bag directory (MCAP or sqlite3).
+        path: bag directory (MCAP or sqlite3, one file or split), or the directory of a
+            recording that was not stopped cleanly (its closed segments are read).
         wanted: relative topic names to read; default every hvsa topic present.
+        complete: refuse (``BagError``) a bag with a problem instead of warning about it.
+
+    Warns:
+        IncompleteBagWarning: the bag was not closed, the recorder missed messages, or the
+            evenly stamped state topics have holes (``BagData.health.problems`` says which).
     """
     path = Path(path)
+    sources = [path]
+    custom: dict[str, str] | None = None
+    unfinished = ''
     if not (path / 'metadata.yaml').is_file():
-        raise BagError(f'{path} is not a rosbag2 directory (no metadata.yaml); was the '
-                       'recorder stopped cleanly?')
+        left = unfinished_bag(path) if path.is_dir() else None
+        if left is None:
+            raise BagError(f'{path} is not a rosbag2 directory (no metadata.yaml, no closed '
+                           'segment of an hvsa recording)')
+        if not left.segments:
+            raise BagError(left.describe())
+        sources, custom, unfinished = list(left.segments), left.custom, left.describe()
     # Series of JointState and Float64MultiArray; trajectories are commands, not series.
     relative = set(wanted or [t for t, kind in topics.MESSAGE_TYPES.items()
                               if kind in (topics.JOINT_STATE_TYPE, topics.FLOAT_ARRAY_TYPE)])
     collected: dict[str, dict[str, list[Any]]] = {}
     try:
-        with AnyReader([path], default_typestore=typestore()) as reader:
+        with AnyReader(sources, default_typestore=typestore()) as reader:
             connections = []
             for conn in reader.connections:
                 for name in relative:
                     if conn.topic == f'/{name}' or conn.topic.endswith(f'/{name}'):
                         connections.append((conn, name))
-            by_id = {c.id: name for c, name in connections}
+            # By topic: connection ids repeat across the segments of an unfinished bag.
+            by_topic = {c.topic: name for c, name in connections}
             for conn, timestamp, raw in reader.messages(connections=[c for c, _ in
                                                                      connections]):
-                name = by_id[conn.id]
+                name = by_topic[conn.topic]
                 msg: Any = reader.deserialize(raw, conn.msgtype)
                 bucket = collected.setdefault(name, {'t': [], 'names': [], 'position': [],
                                                      'velocity': [], 'effort': [],
@@ -259,4 +345,16 @@ def read_bag(path: Path | str, wanted: Iterable[str] | None = None) -> BagData:
         rows = {key: _stack(b[key])[order] if b[key] else _no_rows()
                 for key in ('position', 'velocity', 'effort', 'data')}
         series[name] = Series(t=t[order], names=b['names'], **rows)
-    return BagData(path, series, _custom_data(path))
+    custom = _custom_data(path) if custom is None else custom
+    health = BagHealth(closed=not unfinished, unfinished=unfinished,
+                       delivery=parse_delivery(custom),
+                       holes={name: stamp_holes(series[name].t) for name in EVEN_TOPICS
+                              if name in series})
+    if health.problems:
+        message = '; '.join(health.problems)
+        if health.closed:
+            message = f'bag {path} is incomplete: {message}'
+        if complete:
+            raise BagError(message)
+        warnings.warn(message, IncompleteBagWarning, stacklevel=2)
+    return BagData(path, series, custom, health)

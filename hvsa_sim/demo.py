@@ -23,12 +23,13 @@ import subprocess
 import sys
 import time
 from typing import Sequence
+import warnings
 
 import yaml
 
 from hvsa_control.analysis import compute_metrics, markdown_table, RunMetrics, text_table
 from hvsa_control.analysis import windows_from_bag
-from hvsa_control.bagio import read_bag
+from hvsa_control.bagio import BagData, IncompleteBagWarning, read_bag
 from hvsa_control.errors import HvsaError
 from hvsa_sim import study
 from hvsa_sim.runner import simulate, write_bag
@@ -121,7 +122,9 @@ def run_graph(scenario_path: Path, name: str, out: Path, env: dict[str, str],
     try:
         graph.start('recorder', 'hvsa_control.recorder_node', *ns, *common,
                     '-p', f'output:={bag}', '-p', f'storage:={storage}', '-p', f'label:={name}')
-        graph.start('controller', 'hvsa_control.controller_node', *ns, *common)
+        # Lockstep: the controller too waits for its readers, so the recorder misses nothing.
+        graph.start('controller', 'hvsa_control.controller_node', *ns, *common,
+                    '-p', 'confirm_delivery:=true')
         # Lockstep starts once controller, recorder and player read the state topics; the
         # player subscribes only after it has delivered the events stamped for later.
         sim = graph.start('sim', 'hvsa_sim.sim_node', *ns, '-p', f'scenario:={scenario_path}',
@@ -179,6 +182,19 @@ def _scenario_file(name: str, out: Path, control_period: float | None) -> Path:
     return path
 
 
+def completeness(bags: dict[str, BagData]) -> list[study.Check]:
+    """Every recorded bag was closed and holds every message sent while it was recording."""
+    checks = []
+    for name, bag in bags.items():
+        problems = bag.health.problems
+        received = sum(d.received for d in bag.health.delivery.values())
+        checks.append(study.Check(
+            f'{name}: the recorder lost nothing (bag closed, no message missed on any topic)',
+            '; '.join(problems) if problems else f'{received} messages, none missed',
+            not problems and bool(bag.health.delivery)))
+    return checks
+
+
 def compare(ros: dict[str, RunMetrics], offline: dict[str, RunMetrics]) -> list[study.Check]:
     """Lockstep runs against the offline runner: every metric within 1e-9."""
     checks = []
@@ -220,7 +236,9 @@ def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float
                   'hvsa_cmd play as processes', file=sys.stderr)
             try:
                 bag, walls[name] = run_graph(paths[name], name, out, env, clock, storage)
-                ros_bags[name] = read_bag(bag)
+                with warnings.catch_warnings():
+                    warnings.simplefilter('ignore', IncompleteBagWarning)  # a check below
+                    ros_bags[name] = read_bag(bag)
             except HvsaError as exc:
                 raise RunFailed(f'{name}: {exc}\n(process logs in {out / "logs" / name})'
                                 ) from None
@@ -245,7 +263,7 @@ def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float
         # The paper's figures hold at its 0.1 ms sample time; at another one they inform.
         paper = [study.Check(c.claim + f" [at {period:g} s, not the paper's 0.1 ms: for "
                              'information]', c.measured, True) for c in paper]
-    checks = paper + compare(ros, offline)
+    checks = paper + completeness(ros_bags) + compare(ros, offline)
     windows = windows_from_bag(ros_bags[laws[0]])
 
     from hvsa_control.plotting import plot_runs
