@@ -2,9 +2,11 @@
 
 For each law (I&I, motor PD) it starts ``hvsa_recorder``, ``hvsa_controller``, ``hvsa_sim``
 (lockstep) and ``hvsa_cmd play`` as separate processes in namespace ``/hvsa``, waits for the
-simulation to finish and stops the recorder cleanly, so each law leaves one bag. It then runs
-the same scenarios offline and writes a report (markdown table, the paper's checks, whether the
-lockstep runs equal the offline ones, figures) into an output folder whose path it prints.
+simulation to finish and stops the recorder cleanly, so each law leaves one bag. The controller
+runs with ``confirm_delivery`` (like the lockstep simulator, it waits for its readers rather
+than let the recorder miss a sample). It then runs the same scenarios offline and writes a
+report (markdown table, the paper's checks, whether each bag is complete and the lockstep runs
+equal the offline ones, figures) into an output folder whose path it prints.
 Ctrl-C stops every process it started (the recorder first gets SIGINT, so its bag is kept).
 
 ``--offline`` runs the offline study of all five scenarios instead (``hvsa_study``).

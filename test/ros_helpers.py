@@ -285,6 +285,23 @@ class RosProcess:
         return self.wait(timeout)
 
 
+@contextmanager
+def cpu_hogs(count: int = 4) -> Iterator[list[subprocess.Popen[bytes]]]:
+    """Load the machine with ``count`` busy loops (``sh -c 'while :; do :; done'``) for the
+    ``with`` block; each one is killed (SIGKILL) and reaped at exit, however the block ends."""
+    hogs: list[subprocess.Popen[bytes]] = []
+    try:
+        for _ in range(count):
+            hogs.append(subprocess.Popen(['sh', '-c', 'while :; do :; done'],
+                                         stdin=subprocess.DEVNULL, start_new_session=True))
+        yield hogs
+    finally:
+        for hog in hogs:
+            if hog.poll() is None:
+                hog.kill()
+            hog.wait()
+
+
 def python_module_command(module: str, *args: str, python: str = sys.executable) -> list[str]:
     """Return ``[python, '-m', module, *args]``."""
     return [python, '-m', module, *args]

@@ -20,6 +20,7 @@ def test_demo_runs_the_graph_and_matches_the_offline_run(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     report = (out / 'report.md').read_text()
     assert 'PASS: antagonistic_ii: the lockstep ROS run equals the offline run' in report
+    assert 'PASS: antagonistic_ii: the recorder lost nothing' in report
     assert (out / 'bags' / 'antagonistic_ii' / 'metadata.yaml').is_file()
     assert (out / 'offline' / 'antagonistic_ii' / 'metadata.yaml').is_file()
     assert (out / 'demo.png').stat().st_size > 10_000

@@ -11,12 +11,15 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import datetime
+import os
 from pathlib import Path
+import re
 import signal
 import time
 from typing import Any
 
 from builtin_interfaces.msg import Time
+import numpy as np
 import pytest
 from rclpy.publisher import Publisher
 from rclpy.qos import qos_profile_sensor_data
@@ -24,13 +27,17 @@ from rclpy.qos import QoSProfile
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+import yaml
 
 from hvsa_control import topics
+from hvsa_control.bagio import IncompleteBagWarning
+from hvsa_control.bagio import read_bag as read_hvsa_bag
 from hvsa_control.errors import ConfigError
 from hvsa_control.recorder_node import output_path
 from hvsa_control.recorder_node import parse_topic_entry
 from hvsa_control.recorder_node import storage_plugin
 from hvsa_control.recorder_node import TopicEntry
+from hvsa_control.recording import closed_segments
 from ros_helpers import claim_domain_id
 from ros_helpers import ros_env
 from ros_helpers import ros_process
@@ -157,6 +164,12 @@ def read_bag(path: Path) -> Bag:
     return bag
 
 
+def bag_custom_data(bag: Path) -> dict[str, str]:
+    """custom_data of a closed bag's metadata.yaml."""
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    return meta['rosbag2_bagfile_information']['custom_data']
+
+
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_records_every_message_and_stops_cleanly(
@@ -200,6 +213,12 @@ def test_records_every_message_and_stops_cleanly(
     assert f'wrote {2 * COUNT} messages' in log
     for topic in PUBLISHED:
         assert f'{topic}: {COUNT}' in log
+    # The delivery counts in the metadata: every message received, none known missed.
+    custom = bag_custom_data(bag)
+    for topic in PUBLISHED:
+        assert custom[f'hvsa.recorder.{topic}.received'] == str(COUNT)
+        assert custom[f'hvsa.recorder.{topic}.missed'] == '0'
+    assert 'missed: none' in log
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
@@ -278,6 +297,115 @@ def test_best_effort_publisher_is_reported_as_not_recorded(
         proc.wait_for_log(rf'publisher on {PUBLISHED[0]} offers QoS incompatible.*RELIABILITY',
                           timeout=15)
         assert proc.stop(signal.SIGINT, timeout=15) == 0, proc.log_tail()
+
+
+def test_best_effort_clock_publisher_is_recorded_best_effort(
+    ros_context: RosTestContext, tmp_path: Path, cwd: Path,
+) -> None:
+    bag = tmp_path / 'bag'
+    with ros_process(MODULE, *recorder_args(f'output:={bag}'), env=ros_context.env(),
+                     log_path=tmp_path / 'recorder.log', cwd=cwd) as proc:
+        proc.wait_for_log(r'recording \d+ topics', timeout=15)
+        node = ros_context.create_node('best_effort_clock')
+        clock = node.create_publisher(Clock, '/clock', qos_profile_sensor_data)
+        proc.wait_for_log('/clock: reading best-effort from now on', timeout=15)
+        proc.wait_for_log(r'matched publishers on /clock: 1', timeout=15)
+        wait_for_subscriptions(clock, 1)
+        for sec in range(1, 6):
+            clock.publish(Clock(clock=Time(sec=sec)))
+            time.sleep(0.05)
+        assert proc.stop(signal.SIGINT, timeout=15) == 0, proc.log_tail()
+    with AnyReader([bag]) as reader:
+        seconds = [reader.deserialize(raw, c.msgtype).clock.sec  # type: ignore[attr-defined]
+                   for c, _, raw in reader.messages() if c.topic == '/clock']
+    assert seconds == [1, 2, 3, 4, 5]
+
+
+def test_sigkill_keeps_every_closed_segment(
+    ros_context: RosTestContext, tmp_path: Path, cwd: Path,
+) -> None:
+    """A recorder killed mid-run leaves its closed segments readable; only the open one is
+    lost, and analysis says so."""
+    bag = tmp_path / 'bag'
+    with ros_process(MODULE, *recorder_args(f'output:={bag}', 'segment_duration:=0.5'),
+                     env=ros_context.env(), log_path=tmp_path / 'recorder.log', cwd=cwd) as proc:
+        publishers = start_and_match(ros_context, proc)
+        start = time.monotonic()
+        sequence = 0
+        # Publish at 1 kHz until three segments are closed, then a little longer, and kill.
+        while len(closed_segments(bag)) < 3 or time.monotonic() - start < 2.0:
+            for publisher, frame in zip(publishers, ('link', 'motor')):
+                publisher.publish(joint_state(sequence, frame))
+            sequence += 1
+            time.sleep(max(0.0, start + sequence * PERIOD - time.monotonic()))
+            assert time.monotonic() - start < 60, proc.log_tail()
+        proc.send_signal(signal.SIGKILL)
+        assert proc.wait(timeout=15) == -signal.SIGKILL
+    segments = closed_segments(bag)
+    assert len(segments) >= 3
+    assert not (bag / 'metadata.yaml').exists()
+    lost = f'.bag_{len(segments)}.open'
+    assert (bag / lost).is_dir()
+    # Each closed segment is a complete file on its own ...
+    per_segment = []
+    for segment in segments:
+        with AnyReader([segment]) as reader:
+            per_segment.append(reader.message_count)
+    assert all(count > 0 for count in per_segment)
+    # ... and together they are every message from the first on, without a gap.
+    with pytest.warns(IncompleteBagWarning, match=rf'was not closed.*{re.escape(lost)}.*lost'):
+        data = read_hvsa_bag(bag)
+    for name in (topics.LINK_STATE, topics.MOTOR_STATE):
+        received = data.topic(name).position[:, 0]
+        np.testing.assert_array_equal(np.sort(received), np.arange(len(received)))
+    states = (topics.LINK_STATE, topics.MOTOR_STATE)
+    assert sum(per_segment) == sum(len(data.topic(n).t) for n in states)
+    assert len(data.topic(topics.LINK_STATE).t) < sequence  # the open segment's are lost
+    assert data.custom['hvsa.source'] == 'ros'  # the custom data survived in the journal
+    assert not data.health.closed
+
+
+def test_messages_missed_while_frozen_are_counted_exactly(
+    ros_context: RosTestContext, tmp_path: Path, cwd: Path,
+) -> None:
+    """A recorder that cannot keep up (frozen with SIGSTOP) behind a keep-last-10 writer misses
+    messages; it counts them exactly and says so in the metadata, its log and the analysis."""
+    from rclpy.duration import Duration
+
+    bag = tmp_path / 'bag'
+    topic = PUBLISHED[0]
+    burst = 5000
+    with ros_process(MODULE, *recorder_args(f'output:={bag}', f'topics:=[{topic}]'),
+                     env=ros_context.env(), log_path=tmp_path / 'recorder.log', cwd=cwd) as proc:
+        proc.wait_for_log(r'recording \d+ topics', timeout=15)
+        node = ros_context.create_node('keep_last_10')
+        publisher = node.create_publisher(JointState, topic, QoSProfile(depth=10))
+        wait_for_subscriptions(publisher, 1, timeout=10)
+        proc.wait_for_log(rf'matched publishers on {topic}: 1', timeout=10)
+        publisher.publish(joint_state(0, 'link'))
+        assert publisher.wait_for_all_acked(Duration(seconds=10))
+        os.kill(proc.pid, signal.SIGSTOP)
+        try:
+            for sequence in range(1, burst + 1):  # far more than the writer history holds
+                publisher.publish(joint_state(sequence, 'link'))
+        finally:
+            os.kill(proc.pid, signal.SIGCONT)
+        publisher.publish(joint_state(burst + 1, 'link'))
+        assert publisher.wait_for_all_acked(Duration(seconds=10))
+        assert proc.stop(signal.SIGINT, timeout=30) == 0, proc.log_tail()
+        log = proc.log()
+    sequences = read_bag(bag).sequences[topic]
+    assert sequences[0] == 0 and sequences[-1] == burst + 1
+    missed = burst + 2 - len(sequences)
+    assert missed > 0  # the writer's history did overwrite what the frozen reader lacked
+    custom = bag_custom_data(bag)
+    assert custom[f'hvsa.recorder.{topic}.received'] == str(len(sequences))
+    assert custom[f'hvsa.recorder.{topic}.missed'] == str(missed)
+    assert f'missed: {topic}: {missed}' in log
+    assert f'{topic}: {missed} message(s) were published but never reached' in log
+    expected = f'the recorder missed {missed} of {burst + 2}'
+    with pytest.warns(IncompleteBagWarning, match=expected):
+        read_hvsa_bag(bag)
 
 
 @pytest.fixture
