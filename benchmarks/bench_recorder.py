@@ -164,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--storage', default='mcap', choices=('mcap', 'sqlite3'))
     parser.add_argument('--executor', default='events', choices=('events', 'single_threaded'))
     parser.add_argument('--depth', type=int, default=100,
-                        help='publisher keep-last depth (the recorder uses its own 1000)')
+                        help='publisher keep-last depth (the recorder reads keep-all)')
     parser.add_argument('--only-published', action='store_true',
                         help="record only the published topics (default: the recorder's "
                         'default list, every hvsa topic and /clock)')

@@ -336,8 +336,13 @@ class GatedPublisher:
             self._warn('giving up; a reader that is stuck may lack the last samples')
 
     def _warn(self, consequence: str) -> None:
-        readers = sorted({f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in
-                          self.node.get_subscriptions_info_by_topic(self.topic)})
+        if not self.node.context.ok():
+            return  # shutting down: the wait was cut short, nothing is stuck
+        try:
+            readers = sorted({f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in
+                              self.node.get_subscriptions_info_by_topic(self.topic)})
+        except Exception:  # noqa: BLE001  (the graph query failed: name no reader then)
+            readers = ['unknown']
         self.node.get_logger().warning(
             f'{self.topic}: not every reader acknowledged the samples published within '
             f'{self.gate.timeout} s (readers: {", ".join(readers) or "none"}; '

@@ -144,3 +144,74 @@ def test_gated_profile_keeps_its_history_full() -> None:
     assert GATED.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert GATED.reliability == ReliabilityPolicy.RELIABLE
     assert GATED.history == HistoryPolicy.KEEP_LAST and GATED.depth >= 100
+
+
+class FakePublisher:
+    """Stands for an rclpy publisher whose readers never acknowledge."""
+
+    def __init__(self, topic: str, qos) -> None:
+        self.topic_name = topic
+        self.qos_profile = qos
+        self.sent: list[object] = []
+        self.waits = 0
+
+    def wait_for_all_acked(self, _timeout) -> bool:
+        self.waits += 1
+        return False
+
+    def publish(self, msg: object) -> None:
+        self.sent.append(msg)
+
+    def get_subscription_count(self) -> int:
+        return 2
+
+
+class FakeNode:
+    def __init__(self) -> None:
+        from types import SimpleNamespace
+
+        self.warnings: list[str] = []
+        self.context = SimpleNamespace(ok=lambda: True)
+        self.created: list[FakePublisher] = []
+        self._logger = SimpleNamespace(warning=self.warnings.append)
+
+    def create_publisher(self, _msg_type, topic: str, qos) -> FakePublisher:
+        self.created.append(FakePublisher(topic, qos))
+        return self.created[-1]
+
+    def get_subscriptions_info_by_topic(self, _topic: str) -> list[object]:
+        from types import SimpleNamespace
+
+        return [SimpleNamespace(node_namespace='/hvsa', node_name='hvsa_recorder'),
+                SimpleNamespace(node_namespace='/hvsa', node_name='hvsa_controller')]
+
+    def get_logger(self):
+        return self._logger
+
+
+def test_a_gate_that_times_out_names_the_topic_and_its_readers() -> None:
+    from rclpy.qos import QoSProfile
+
+    from hvsa_control.ros_io import GatedPublisher, STREAM
+
+    node = FakeNode()
+    gated = GatedPublisher(node, object, '/hvsa/link/joint_states', True, STREAM, timeout=0.5)
+    assert node.created[0].qos_profile is GATED  # gated writers are GATED whatever qos says
+    depth = GATED.depth
+    for k in range(depth + 1):
+        gated.publish(k)
+    assert len(node.created[0].sent) == depth + 1  # published on after the timeout
+    (warning,) = node.warnings
+    assert '/hvsa/link/joint_states' in warning and 'within 0.5 s' in warning
+    assert '/hvsa/hvsa_controller, /hvsa/hvsa_recorder' in warning
+    gated.flush()
+    assert 'giving up' in node.warnings[-1]
+    # Off (realtime): created with the given profile, never waits, never warns.
+    node = FakeNode()
+    plain = GatedPublisher(node, object, '/hvsa/link/joint_states', False,
+                           QoSProfile(depth=3))
+    for k in range(10):
+        plain.publish(k)
+    plain.flush()
+    assert node.created[0].qos_profile.depth == 3 and node.created[0].waits == 0
+    assert node.warnings == [] and plain.get_subscription_count() == 2
