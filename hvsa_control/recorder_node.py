@@ -57,7 +57,11 @@ samples this recorder never got (a writer history that overwrote them, a best-ef
 per topic, a lower bound with several). The counts go into ``metadata.yaml`` custom_data as
 ``hvsa.recorder.<topic>.received`` and ``hvsa.recorder.<topic>.missed``, into the journal at
 each rotation, and into the exit log line; a topic with missed messages is also warned about
-when the recorder stops. ``hvsa_control.bagio.read_bag`` reports such a bag loudly.
+when the recorder stops. ``hvsa_control.bagio.read_bag`` reports such a bag loudly. Messages
+lost after the last one received on a topic show no jump and cannot be counted; the lockstep
+simulator therefore waits, after its final state, until every reader has all of its samples.
+(``/clock`` is read reliably from reliable publishers because best-effort reading lost about
+8 % of the lockstep simulator's ``/clock`` on a busy machine.)
 
 Split bag: the bag directory holds one storage file per segment (``<bag>_0.mcap``,
 ``<bag>_1.mcap``, ...; layout in :mod:`hvsa_control.recording`); a clean stop writes one rosbag2

@@ -17,7 +17,7 @@ QoS of the hvsa topics (documented in the README):
   heartbeat with every sample; readers then answer within about 5 ms. A volatile writer's
   readers often answer only the periodic heartbeat, every 3 s. Volatile readers (every hvsa
   node, the recorder) get no old samples from it; a transient-local reader that joins late
-  (e.g. ``ros2 topic echo``, which adapts to the writer) gets up to the last 1000. The gate
+  (a tool that adapts its QoS to the writer's) gets up to the last 1000. The gate
   costs about 5 ms once per 500 to 1000 messages. Keep-all writers were not used: one holding
   5000 unacknowledged samples (Fast DDS's resource limit) makes ``publish`` raise after its
   ``max_blocking_time`` of 0.1 s instead of waiting. On the reader side the recorder reads
