@@ -45,6 +45,13 @@ valid state. With ``use_sim_time`` the clock stands still while a lockstep simul
 a lockstep run never holds. The node commands nothing until simulated time has started (a
 /clock message arrived).
 
+Delivery: with ``confirm_delivery`` (read-only, default false) the command, reference and
+diagnostics writers are ``GATED`` (reliable, transient-local, keep-last 1000) and never let a
+sample leave their history before every reliable reader has acknowledged it: the node waits for
+the acknowledgements about once per 500 to 1000 messages (about 5 ms each; ``AckGate`` in
+:mod:`hvsa_control.ros_io`). Recorded lockstep runs set it, so the recorder gets every sample
+even when it falls behind; in realtime it stays false, because a wait would delay commands.
+
 Parameters: ``scenario`` and ``law`` (read-only) select the robot, the controller model and the
 law; ``gains.<name>`` hold the law's gains (a double for a scalar gain, or a double array:
 diagonal or row-major matrix; bools for switches) and may change at runtime, unless the new law
@@ -95,8 +102,9 @@ from hvsa_control.laws.base import MeasuredState
 from hvsa_control.limits import BurstReport, InputLimits, OutputLimits, RateGate
 from hvsa_control.ratelimit import RateLimitedLog
 from hvsa_control.reference import ReferenceGenerator, Waypoint
-from hvsa_control.ros_io import CLOCK, declare, float_range, int_range, joint_state, LATEST
-from hvsa_control.ros_io import NameOrder, run_node, set_fifo_priority, SETPOINT
+from hvsa_control.ros_io import CLOCK, declare, float_range, GatedPublisher, int_range
+from hvsa_control.ros_io import joint_state, LATEST, NameOrder, run_node, set_fifo_priority
+from hvsa_control.ros_io import SETPOINT
 from hvsa_control.ros_io import spin_until_stopped, stamp_ns, STREAM
 
 #: Parameter types a numeric gain may have, and a switch.
@@ -285,9 +293,16 @@ class ControllerNode(Node):
         sys.setswitchinterval(min(sys.getswitchinterval(), 2e-4))
         self._planner.start()
 
-        self.pub_command = self.create_publisher(JointState, topics.TORQUE_COMMAND, STREAM)
-        self.pub_reference = self.create_publisher(JointState, topics.REFERENCE, STREAM)
-        self.pub_diag = self.create_publisher(JointState, topics.DIAGNOSTICS, STREAM)
+        confirm = bool(self._declare(
+            'confirm_delivery', False, 'lockstep runs: before a command, reference or '
+            'diagnostics sample could leave its writer history unacknowledged, wait until '
+            'every reader has it (about 5 ms once per 500 to 1000 messages); keep false in '
+            'realtime',
+            read_only=True))
+        self.pub_command = GatedPublisher(self, JointState, topics.TORQUE_COMMAND, confirm,
+                                          STREAM)
+        self.pub_reference = GatedPublisher(self, JointState, topics.REFERENCE, confirm, STREAM)
+        self.pub_diag = GatedPublisher(self, JointState, topics.DIAGNOSTICS, confirm, STREAM)
         self.pub_refusals = self.create_publisher(String, topics.REFUSALS, SETPOINT)
         self.on_link_state = self._state_handler(self.link_order, 0, topics.LINK_STATE)
         self.on_motor_state = self._state_handler(self.motor_order, 1, topics.MOTOR_STATE)
