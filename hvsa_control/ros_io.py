@@ -553,3 +553,7 @@ class GatedPublisher:
 
     def get_subscription_count(self) -> int:
         return int(self.publisher.get_subscription_count())
+
+    def wait_for_all_acked(self, timeout: Any) -> bool:
+        """The rclpy publisher's wait (``timeout`` an rclpy Duration), outside the gate."""
+        return bool(self.publisher.wait_for_all_acked(timeout))
