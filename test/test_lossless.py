@@ -73,7 +73,8 @@ def test_lockstep_under_cpu_load_loses_nothing_and_equals_offline(ros_context, t
                         '-p', f'scenario:={path}', '-p', 'segment_duration:=1.0', env=env,
                         log_path=tmp_path / 'recorder.log') as recorder, \
             ros_process('hvsa_control.controller_node', '--ros-args', *ns,
-                        '-p', f'scenario:={path}', '-p', 'confirm_delivery:=true', env=env,
+                        '-p', f'scenario:={path}', '-p', 'confirm_delivery:=true',
+                        '-p', 'use_sim_time:=true', env=env,
                         log_path=tmp_path / 'controller.log') as controller, \
             ros_process('hvsa_sim.sim_node', '--ros-args', *ns, '-p', f'scenario:={path}',
                         '-p', 'mode:=lockstep', '-p', 'min_subscribers:=3',
