@@ -76,8 +76,9 @@ no KeyboardInterrupt can land inside a half-done write); the spin loop sees it w
 still delivering, a message received after the signal is written, or it has been quiet for
 :data:`DRAIN_QUIET_SPINS` spins of :data:`DRAIN_SPIN_TIMEOUT` s; at most :data:`DRAIN_LIMIT` s),
 then closes the last segment (MCAP footer or sqlite3 commit) and writes
-``metadata.yaml``. Further signals while stopping are ignored. SIGKILL loses only the segment
-that was open.
+``metadata.yaml``. Further signals while stopping, and after (while Python finalizes), are
+ignored (:class:`hvsa_control.ros_io.StopSignal`, as in the other nodes). SIGKILL loses only
+the segment that was open.
 
 Exit codes: 0 after a clean stop, :data:`EXIT_CONFIG` (2) when a parameter is refused (nothing
 is created then); anything unexpected raises (exit code 1).
@@ -96,7 +97,6 @@ import re
 import signal
 import sys
 import time
-from types import FrameType
 from typing import Any, Final, Protocol
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -131,6 +131,7 @@ from hvsa_control.recording import SegmentedBagWriter
 from hvsa_control.recording import SequenceTracker
 from hvsa_control.recording import TopicDelivery
 from hvsa_control.ros_io import security_available
+from hvsa_control.ros_io import StopSignal
 
 #: Default node name.
 NODE_NAME: Final = topics.RECORDER_NODE
@@ -310,39 +311,6 @@ def make_executor(kind: str, node: Node) -> tuple[_Executor, str]:
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     return executor, 'single_threaded'
-
-
-class StopRequest:
-    """SIGINT/SIGTERM handler that only records the request; the spin loop acts on it.
-
-    Only setting a flag in the handler keeps the writer consistent: a Python exception raised
-    at an arbitrary bytecode (what rclpy's SIGINT handling does) could land in the middle of a
-    write.
-    """
-
-    def __init__(self) -> None:
-        self.signal_name: str | None = None
-        self._previous: dict[int, object] = {}
-
-    @property
-    def requested(self) -> bool:
-        """Whether a stop signal arrived."""
-        return self.signal_name is not None
-
-    def install(self) -> None:
-        """Install the handler for SIGINT and SIGTERM (main thread only)."""
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            self._previous[signum] = signal.signal(signum, self._handle)
-
-    def restore(self) -> None:
-        """Put the previous handlers back."""
-        for signum, handler in self._previous.items():
-            signal.signal(signum, handler)  # type: ignore[arg-type]
-        self._previous.clear()
-
-    def _handle(self, signum: int, _frame: FrameType | None) -> None:
-        if self.signal_name is None:
-            self.signal_name = signal.Signals(signum).name
 
 
 class Recorder(Node):
@@ -664,7 +632,7 @@ def main(args: list[str] | None = None) -> int:
     if not security_available(NODE_NAME):
         return EXIT_CONFIG
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopRequest()
+    stop = StopSignal()
     stop.install()
     recorder: Recorder | None = None
     executor: _Executor | None = None
@@ -693,7 +661,10 @@ def main(args: list[str] | None = None) -> int:
                 executor.shutdown(timeout_sec=1.0)
             recorder.destroy_node()
         rclpy.try_shutdown()
-        stop.restore()
+        # The bag is closed: a late signal (launch forwards Ctrl-C once more) must not kill the
+        # process with the default action while Python finalizes.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
     return exit_code
 
 
