@@ -11,9 +11,10 @@ import statistics
 import time
 import timeit
 
+from hvsa_control.scenario import load_scenario
+from hvsa_sim.build import build_simulator
 from hvsa_sim.integrator import rk4_step
 from hvsa_sim.runner import simulate
-from hvsa_sim.scenario import load_scenario
 
 
 def per_call_us(stmt, number: int, repeats: int) -> float:
@@ -28,7 +29,7 @@ def main() -> None:
     print('component costs (median of %d repeats, microseconds per call)' % args.repeats)
     for name in ('antagonistic_ii', 'antagonistic_pd'):
         scenario = load_scenario(name)
-        sim = scenario.build_simulator()
+        sim = build_simulator(scenario)
         plant = sim.plant
         controller = scenario.build_controller()
         law = controller.law

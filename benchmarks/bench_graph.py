@@ -32,7 +32,7 @@ import time
 
 import yaml
 
-from hvsa_sim.scenario import resolve_scenario_path
+from hvsa_control.scenario import resolve_scenario_path
 
 
 def scenario_file(folder: Path, duration: float | None) -> Path:

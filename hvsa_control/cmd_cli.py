@@ -64,7 +64,7 @@ from hvsa_control.errors import HvsaError
 from hvsa_control.ros_io import joint_state, SETPOINT, stamp
 
 if TYPE_CHECKING:
-    from hvsa_sim.scenario import Scenario
+    from hvsa_control.scenario import Scenario
 
 PROG: Final = 'hvsa_cmd'
 #: Most ``--also-wait-for`` nodes.
@@ -234,7 +234,7 @@ def node_argument(argument: str, namespace: str, name: str) -> str:
 
 
 def _scenario(argument: str, name: str) -> Scenario:
-    from hvsa_sim.scenario import load_scenario
+    from hvsa_control.scenario import load_scenario
 
     try:
         return load_scenario(name)

@@ -36,7 +36,7 @@ from hvsa_control.errors import HvsaError, InputError
 from hvsa_control.reference import Waypoint
 
 if TYPE_CHECKING:
-    from hvsa_sim.scenario import Scenario, TimelineEvent
+    from hvsa_control.scenario import Scenario, TimelineEvent
 
 #: Node names of the two hvsa executables (relative to the namespace).
 CONTROLLER_NODE: Final = topics.CONTROLLER_NODE

@@ -751,7 +751,7 @@ def _values(data: Any, what: str, size: int) -> list[float]:
 
 
 def _load(name: str) -> Any:
-    from hvsa_sim.scenario import load_scenario
+    from hvsa_control.scenario import load_scenario
     return load_scenario(name)
 
 

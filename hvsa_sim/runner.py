@@ -25,7 +25,8 @@ import numpy as np
 from hvsa_control import topics
 from hvsa_control.bagio import BagError, RunBagWriter
 from hvsa_control.errors import ConfigError, LawDomainError
-from hvsa_sim.scenario import Scenario
+from hvsa_control.scenario import Scenario
+from hvsa_sim.build import build_simulator
 from hvsa_sim.simulator import PlantFault
 
 FloatArray = np.ndarray
@@ -297,7 +298,7 @@ def simulate(scenario: Scenario, progress: Progress | None = None) -> RunLog:
     """
     estimate = estimate_run(scenario)
     check_memory(scenario, estimate.log_bytes + estimate.samples * SIM_BYTES_PER_SAMPLE)
-    sim = scenario.build_simulator()
+    sim = build_simulator(scenario)
     sim.set_names(scenario.plant.joint_names, scenario.plant.motor_names,
                   scenario.plant.tendon_names)
     controller = scenario.build_controller()

@@ -1,7 +1,7 @@
 """``hvsa_scenario``: list, check and run scenario files offline, writing a rosbag2 bag.
 
 Files and ``--set`` values are read with :mod:`hvsa_control.yamlio` (YAML 1.2 floats, no
-recursive aliases, UTF-8 text only) and validated by :mod:`hvsa_sim.scenario`. Before a run
+recursive aliases, UTF-8 text only) and validated by :mod:`hvsa_control.scenario`. Before a run
 starts, ``check`` and ``run`` estimate the memory the run needs (duration x record rate, see
 :func:`hvsa_sim.runner.estimate_run`) and ``run`` the size of the bag: a run that does not fit
 the available memory, or a ``--bag`` that exists, cannot be created or whose file system lacks
@@ -22,10 +22,10 @@ from typing import Sequence
 from hvsa_control.analysis import compute_metrics, text_table
 from hvsa_control.bagio import read_bag, STORAGES
 from hvsa_control.errors import ConfigError, HvsaError
+from hvsa_control.scenario import load_scenario, Scenario, shipped_scenarios
 from hvsa_control.yamlio import load_yaml, load_yaml_file, MAX_FILE_BYTES
 from hvsa_sim.runner import check_bag_target, check_memory, estimate_run, format_bytes
 from hvsa_sim.runner import simulate, write_bag
-from hvsa_sim.scenario import load_scenario, Scenario, shipped_scenarios
 
 PROG = 'hvsa_scenario'
 #: A dotted --set key: names of letters, digits and underscores.

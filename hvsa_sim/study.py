@@ -18,8 +18,8 @@ from hvsa_control.analysis import compute_metrics, markdown_table, RunMetrics, t
 from hvsa_control.analysis import windows_from_bag
 from hvsa_control.bagio import BagData, read_bag
 from hvsa_control.errors import HvsaError
+from hvsa_control.scenario import load_scenario
 from hvsa_sim.runner import simulate, write_bag
-from hvsa_sim.scenario import load_scenario
 
 NOMINAL = ('antagonistic_ii', 'antagonistic_pd')
 PERTURBED = ('antagonistic_ii_perturbed', 'antagonistic_pd_perturbed',

@@ -30,7 +30,7 @@ from hvsa_control.cmd_plan import PRETENSION_RAMP, PRETENSION_RAMP_RANGE, Preten
 from hvsa_control.cmd_plan import SIM_NODE, TORQUE_TIME_CONSTANT, TORQUE_TIME_CONSTANT_RANGE
 from hvsa_control.cmd_plan import TorqueCommand, TrajectoryCommand
 from hvsa_control.ros_io import joint_state, SETPOINT, STREAM
-from hvsa_sim.scenario import load_scenario
+from hvsa_control.scenario import load_scenario
 from ros_helpers import claim_domain_id, ros_env, ros_process, RosTestContext
 
 REPO = Path(__file__).resolve().parent.parent

@@ -21,11 +21,11 @@ from hvsa_control.model.links import (links_from_example_robot_data, links_from_
                                       links_from_urdf_string, random_chain)
 from hvsa_control.model.robot import Motors, robot_from_mapping, shipped_urdf_dirs
 from hvsa_control.model.transmission import LinearElasticTransmission, TendonTransmission
+from hvsa_control.scenario import load_scenario
 from hvsa_control.springs import ExponentialTendon
 from hvsa_sim.fj_plant import FlexibleJointPlant
 from hvsa_sim.integrator import rk4_step
 from hvsa_sim.plants import AntagonisticJointPlant
-from hvsa_sim.scenario import load_scenario
 
 
 @pytest.fixture(scope='module', params=MODEL_ROBOTS)

@@ -27,9 +27,9 @@ from hvsa_control.clock import STAMP_MAX_NS
 from hvsa_control.cmd_cli import parse_request, setpoint_message
 from hvsa_control.cmd_plan import BadArgument
 from hvsa_control.errors import ConfigError
+from hvsa_control.scenario import Scenario, scenario_from_mapping, shipped_scenarios
 from hvsa_control.yamlio import load_yaml, load_yaml_file, MAX_FILE_BYTES
 from hvsa_sim import demo, runner, scenario_cli
-from hvsa_sim.scenario import Scenario, scenario_from_mapping, shipped_scenarios
 
 REPO = Path(__file__).resolve().parent.parent
 STUDY_FILE = REPO / 'config' / 'scenarios' / 'antagonistic_ii.yaml'

@@ -14,7 +14,8 @@ from hvsa_control.laws.base import MeasuredState
 from hvsa_control.limits import (BurstReport, decaying_hold, InputLimits, OutputLimiter,
                                  OutputLimits, RateGate)
 from hvsa_control.reference import ReferenceGenerator, Waypoint
-from hvsa_sim.scenario import load_scenario
+from hvsa_control.scenario import load_scenario
+from hvsa_sim.build import build_simulator
 
 
 def model() -> AntagonisticJointModel:
@@ -85,7 +86,7 @@ def test_the_default_limits_leave_the_study_commands_alone():
     scenario = load_scenario('antagonistic_ii', {'duration': 0.2, 'timeline': [
         {'at': 0.0, 'pretension': {'value': [7.0710678118654755], 'ramp': 0.05}},
         {'at': 0.1, 'external_torque': {'value': [1.0], 'time_constant': 0.01}}]})
-    sim, controller = scenario.build_simulator(), scenario.build_controller()
+    sim, controller = build_simulator(scenario), scenario.build_controller()
     free = Controller(controller.law, controller.model, scenario.plant.joint_names,
                       np.zeros(1), output_limits=OutputLimits((1e300, 1e300), (1e300, 1e300)))
     free.reference = controller.reference

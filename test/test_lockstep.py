@@ -17,8 +17,8 @@ from hvsa_control import topics
 from hvsa_control.analysis import compute_metrics
 from hvsa_control.bagio import read_bag
 from hvsa_control.ros_io import joint_state, SETPOINT, stamp, STREAM
+from hvsa_control.scenario import load_scenario
 from hvsa_sim.runner import simulate, write_bag
-from hvsa_sim.scenario import load_scenario
 from ros_helpers import ros_process, wait_for_subscriptions
 
 REPO = Path(__file__).resolve().parent.parent

@@ -11,8 +11,8 @@ import pytest
 from hvsa_control import topics
 from hvsa_control.analysis import compute_metrics, Windows
 from hvsa_control.bagio import BagError, read_bag
+from hvsa_control.scenario import load_scenario
 from hvsa_sim.runner import simulate, write_bag
-from hvsa_sim.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
 KP = 500.0

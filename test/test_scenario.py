@@ -9,8 +9,8 @@ import pytest
 import yaml
 
 from hvsa_control.errors import ConfigError
+from hvsa_control.scenario import load_scenario, scenario_from_mapping, shipped_scenarios
 from hvsa_control.yamlio import load_yaml
-from hvsa_sim.scenario import load_scenario, scenario_from_mapping, shipped_scenarios
 
 REPO = Path(__file__).resolve().parent.parent
 STUDY = ['antagonistic_ii', 'antagonistic_pd', 'antagonistic_ii_perturbed',

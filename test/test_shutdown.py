@@ -26,7 +26,8 @@ CASES = {
     'sim_realtime': ('hvsa_sim.sim_node', ['-p', 'mode:=realtime', '-p', 'control_period:=0.001',
                                            '-p', 'duration:=600.0'],
                      topics.SIM_NODE, 'lockstep_timeout'),
-    'controller': ('hvsa_control.controller_node', [], topics.CONTROLLER_NODE, 'max_gain_change_jump'),
+    'controller': ('hvsa_control.controller_node', [], topics.CONTROLLER_NODE,
+                   'max_gain_change_jump'),
 }
 # Signals and the pause before each (s): the second SIGINT of a Ctrl-C under ros2 launch comes
 # at once, or while the node is already stopping or its interpreter finalizing.

@@ -1,0 +1,462 @@
+"""Scenario files: plant, law, gains, controller model, rates and the reference timeline.
+
+One YAML file describes one closed-loop run. Every field has its unit below; unknown keys,
+wrong types and non-physical values are refused by name before anything runs.
+
+Example (``config/scenarios/antagonistic_ii.yaml``)::
+
+    name: antagonistic_ii
+    duration: 6.0            # s
+    dt: 1.0e-4               # s, RK4 step
+    control_period: 1.0e-4   # s, multiple of dt
+    plant: {...}             # PlantConfig
+    controller: {law: ii, gains: {...}, model_scale: {motor_inertia: 0.7}}
+    timeline:
+      - {at: 0.0, pretension: {value: [7.0710678118654755], ramp: 1.0}}
+      - {at: 2.0, trajectory: {goal: [0.2], duration: 0.5}}
+      - {at: 4.0, external_torque: {value: [1.0], time_constant: 0.01}}
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, TYPE_CHECKING
+
+import numpy as np
+
+from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.clock import nanoseconds, seconds, STAMP_MAX_S
+from hvsa_control.config import load_dataclass, Matrix
+from hvsa_control.controller import Controller
+from hvsa_control.errors import ConfigError, HvsaError, InputError
+from hvsa_control.laws import law_entry
+from hvsa_control.laws.base import gains_from_mapping, Law
+from hvsa_control.reference import Waypoint
+from hvsa_control.yamlio import load_yaml_file
+
+if TYPE_CHECKING:
+    from hvsa_sim.simulator import Simulator
+
+#: Folder of the scenarios shipped with hvsa (source tree or installed share/hvsa/config).
+SCENARIO_SUFFIX = '.yaml'
+#: Longest scenario, joint, motor and tendon name, characters.
+MAX_NAME = 255
+
+
+def _time(key: str, value: float, positive: bool = True) -> None:
+    """Refuse a time (s) that is not > 0 (or >= 0) or that no message stamp can hold."""
+    if positive and not value > 0.0:
+        raise ConfigError(key, f'must be > 0 s, got {value}')
+    if not value >= 0.0:
+        raise ConfigError(key, f'must be >= 0 s, got {value}')
+    if value > STAMP_MAX_S:
+        raise ConfigError(key, f'must be at most {STAMP_MAX_S:.0f} s (the latest time a ROS '
+                          f'stamp holds), got {value:g} s')
+
+
+def _multiple(name: str, value: float, base: float, base_name: str) -> int:
+    ratio = value / base
+    count = round(ratio)
+    if count < 1 or abs(ratio - count) > 1e-9 * max(1.0, ratio):
+        raise ConfigError(name, f'must be a whole multiple of {base_name} = {base} s, '
+                          f'got {value} s ({ratio:.6g} x)')
+    return int(count)
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial plant state; empty means zero."""
+
+    q: tuple[float, ...] = ()        # rad
+    qd: tuple[float, ...] = ()       # rad/s
+    theta: tuple[float, ...] = ()    # rad
+    theta_d: tuple[float, ...] = ()  # rad/s
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """An antagonistic tendon joint (paper 000, Table II values are the defaults)."""
+
+    type: str = 'antagonistic_joint'
+    link_inertia: Matrix = ((1.0,),)                                # kg m^2, n x n
+    motor_inertia: tuple[float, ...] = (0.5, 0.5)                   # kg m^2, per motor
+    coupling: Matrix = ((1.0, -1.0),)                               # m, P (n x m)
+    tendon_stiffness: tuple[float, ...] = (500.0, 500.0)            # N m / rad, k_t
+    tendon_gamma: tuple[float, ...] = (1.0, 1.0)                    # 1 / rad
+    motor_friction: tuple[float, ...] = (0.001, 0.001)              # N m s / rad, f_f0
+    joint_names: tuple[str, ...] = ('joint',)
+    motor_names: tuple[str, ...] = ('motor_1', 'motor_2')
+    tendon_names: tuple[str, ...] = ('tendon_1', 'tendon_2')
+    initial: InitialState = field(default_factory=InitialState)
+
+    def __post_init__(self) -> None:
+        if self.type != 'antagonistic_joint':
+            raise ConfigError('type', f'unknown plant type {self.type!r}; allowed: '
+                              'antagonistic_joint')
+        model = self.model()
+        n, m = model.n_joints, model.n_tendons
+        for key, names, size in (('joint_names', self.joint_names, n),
+                                 ('motor_names', self.motor_names, m),
+                                 ('tendon_names', self.tendon_names, m)):
+            if len(names) != size or len(set(names)) != size or not all(names):
+                raise ConfigError(key, f'needs {size} distinct non-empty names, got '
+                                  f'{list(names)}')
+            if any(len(name) > MAX_NAME or not name.isprintable() for name in names):
+                raise ConfigError(key, f'names must be printable and at most {MAX_NAME} '
+                                  f'characters, got {list(names)!r:.80}')
+        for key, size in (('q', n), ('qd', n), ('theta', m), ('theta_d', m)):
+            value = getattr(self.initial, key)
+            if value and len(value) != size:
+                raise ConfigError(f'initial.{key}', f'needs {size} values, got {len(value)}')
+
+    def model(self) -> AntagonisticJointModel:
+        """The true plant parameters as a model."""
+        return AntagonisticJointModel(
+            link_inertia=np.array(self.link_inertia), motor_inertia=np.array(self.motor_inertia),
+            coupling=np.array(self.coupling), tendon_stiffness=np.array(self.tendon_stiffness),
+            tendon_gamma=np.array(self.tendon_gamma),
+            motor_friction=np.array(self.motor_friction))
+
+    def initial_state(self) -> np.ndarray:
+        """Stacked (q, qd, theta, theta_d), zeros where not given."""
+        n, m = len(self.coupling), len(self.coupling[0])
+        parts = []
+        for key, size in (('q', n), ('qd', n), ('theta', m), ('theta_d', m)):
+            value = getattr(self.initial, key)
+            parts.append(np.array(value, dtype=float) if value else np.zeros(size))
+        return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The law, its gains and the controller's (possibly wrong) model of the plant."""
+
+    law: str = 'ii'
+    gains: dict[str, Any] = field(default_factory=dict)
+    #: Factors applied to the plant's parameters to get the controller's model (1 = exact).
+    model_scale: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        entry = law_entry(self.law)
+        gains_from_mapping(entry.gains_type, self.gains, 'gains')
+        for key, factor in self.model_scale.items():
+            if not factor > 0.0:
+                raise ConfigError(f'model_scale.{key}', f'must be > 0, got {factor}')
+
+
+@dataclass(frozen=True)
+class PretensionEvent:
+    value: tuple[float, ...]  # N m, w_n per null-space direction (>= 0: tendons pull)
+    ramp: float = 1.0         # s, length of the C^4 ramp from the current value
+
+
+@dataclass(frozen=True)
+class TrajectoryEvent:
+    goal: tuple[float, ...]   # rad, desired link position at the end
+    duration: float           # s, length of the C^4 rest-to-rest move
+
+
+@dataclass(frozen=True)
+class TorqueEvent:
+    value: tuple[float, ...]        # N m, external link torque after the step
+    time_constant: float = 0.01     # s, first-order filter (0: plain step)
+
+
+@dataclass(frozen=True)
+class TimelineEvent:
+    """One reference change at time ``at``: exactly one of the three kinds.
+
+    An event after the end of the run never happens (a shortened run keeps its file).
+    """
+
+    at: float                                   # s
+    pretension: PretensionEvent | None = None
+    trajectory: TrajectoryEvent | None = None
+    external_torque: TorqueEvent | None = None
+
+    def __post_init__(self) -> None:
+        kinds = [k for k in ('pretension', 'trajectory', 'external_torque')
+                 if getattr(self, k) is not None]
+        if len(kinds) != 1:
+            raise ConfigError('at', f'an event needs exactly one of pretension, trajectory, '
+                              f'external_torque; got {kinds or "none"}')
+        _time('at', self.at, positive=False)
+
+
+@dataclass(frozen=True)
+class AnalysisConfig:
+    """Windows the study's metrics are taken over."""
+
+    tracking_window: tuple[float, float] = (2.0, 4.0)   # s, [start, end) of tracking error
+    settle_window: float = 0.5                          # s, last part of the run for statics
+    force_sample_time: float = 1.9                      # s, when tendon forces are reported
+
+    def __post_init__(self) -> None:
+        if not self.tracking_window[0] < self.tracking_window[1]:
+            raise ConfigError('tracking_window', f'start must be before end, got '
+                              f'{list(self.tracking_window)}')
+        if not self.settle_window > 0.0:
+            raise ConfigError('settle_window', f'must be > 0 s, got {self.settle_window}')
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A closed-loop run. See the module docstring for the file layout."""
+
+    name: str
+    duration: float                  # s
+    dt: float = 1.0e-4               # s, integration step
+    control_period: float = 1.0e-4   # s, multiple of dt; command held in between
+    record_period: float | None = None  # s, multiple of control_period; default: every cycle
+    description: str = ''
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    timeline: tuple[TimelineEvent, ...] = ()
+    analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
+
+    def __post_init__(self) -> None:
+        for key in ('duration', 'dt', 'control_period', 'record_period'):
+            if getattr(self, key) is not None:
+                _time(key, getattr(self, key))
+        if (not self.name or '/' in self.name or len(self.name) > MAX_NAME
+                or not self.name.isprintable()):
+            raise ConfigError('name', f'must be a non-empty printable name without "/" of at '
+                              f'most {MAX_NAME} characters, got {self.name!r:.80}')
+        nanoseconds('dt', self.dt)
+        nanoseconds('control_period', self.control_period)
+        _multiple('control_period', self.control_period, self.dt, 'dt')
+        if self.record_period is not None:
+            _multiple('record_period', self.record_period, self.control_period,
+                      'control_period')
+        _multiple('duration', self.duration, self.control_period, 'control_period')
+        model = self.plant.model()
+        n, p = model.n_joints, model.n_pretension
+        for i, event in enumerate(self.timeline):
+            key = f'timeline[{i}]'
+            if event.pretension is not None:
+                self._check_event(f'{key}.pretension', event.pretension.value, p,
+                                  event.pretension.ramp, 'ramp', event.at)
+                if min(event.pretension.value) < 0.0:
+                    raise ConfigError(f'{key}.pretension.value', f'must be >= 0 N m (a '
+                                      f'negative pretension makes the tendons push), got '
+                                      f'{list(event.pretension.value)}')
+            if event.trajectory is not None:
+                self._check_event(f'{key}.trajectory', event.trajectory.goal, n,
+                                  event.trajectory.duration, 'duration', event.at)
+            if event.external_torque is not None:
+                _time(f'{key}.external_torque.time_constant',
+                      event.external_torque.time_constant, positive=False)
+                self._check_event(f'{key}.external_torque', event.external_torque.value, n,
+                                  None, '', event.at)
+        # Applying the timeline refuses one that would make a tendon push (see Controller).
+        self.build_controller()
+
+    @staticmethod
+    def _check_event(key: str, value: tuple[float, ...], size: int, length: float | None,
+                     length_key: str, at: float) -> None:
+        if len(value) != size:
+            raise ConfigError(key, f'needs {size} value(s), got {len(value)}')
+        if length is not None:
+            _time(f'{key}.{length_key}', length)
+            start = event_time(at)
+            # Messages carry whole nanoseconds, and the move must end after it starts in
+            # floating point too (a 1 ns move at t = 1e9 s would not).
+            if length < 1e-9 or not (start + length) - start > 0.0:
+                raise ConfigError(f'{key}.{length_key}', f'must be at least 1 ns and long '
+                                  f'enough to end after it starts at t = {at:g} s, got '
+                                  f'{length:g} s')
+
+    @property
+    def steps_per_control(self) -> int:
+        return int(round(self.control_period / self.dt))
+
+    @property
+    def control_steps(self) -> int:
+        return int(round(self.duration / self.control_period))
+
+    @property
+    def record_every(self) -> int:
+        if self.record_period is None:
+            return 1
+        return int(round(self.record_period / self.control_period))
+
+    def controller_model(self) -> AntagonisticJointModel:
+        return self.plant.model().scaled(**self.controller.model_scale)
+
+    def build_law(self) -> Law:
+        entry = law_entry(self.controller.law)
+        gains = gains_from_mapping(entry.gains_type, self.controller.gains, 'controller.gains')
+        try:
+            return entry.factory(self.controller_model(), gains)
+        except ConfigError as exc:
+            if exc.key.startswith('gains.'):  # the law names its gains; say where they are
+                raise ConfigError(f'controller.{exc.key}', exc.problem) from None
+            raise
+
+    @property
+    def dt_ns(self) -> int:
+        return nanoseconds('dt', self.dt)
+
+    @property
+    def period_ns(self) -> int:
+        return nanoseconds('control_period', self.control_period)
+
+    def build_controller(self, with_timeline: bool = True) -> Controller:
+        """The controller side: law, controller model and (optionally) the timeline's setpoints.
+
+        Raises:
+            ConfigError: naming the timeline event that was refused.
+        """
+        controller = Controller(self.build_law(), self.controller_model(),
+                                self.plant.joint_names,
+                                self.plant.initial_state()[:len(self.plant.joint_names)])
+        if not with_timeline:
+            return controller
+        names = self.plant.joint_names
+        for i, event in sorted(enumerate(self.timeline), key=lambda item: item[1].at):
+            at = event_time(event.at)
+            try:
+                if event.pretension is not None:
+                    controller.set_pretension(at, event.pretension.value,
+                                              event.pretension.ramp)
+                elif event.trajectory is not None:
+                    controller.set_trajectory(at, at, names, [Waypoint(
+                        event.trajectory.duration, np.array(event.trajectory.goal))])
+                elif event.external_torque is not None:
+                    controller.set_external_torque(at, at, names, event.external_torque.value,
+                                                   event.external_torque.time_constant)
+            except InputError as exc:
+                raise ConfigError(f'timeline[{i}]', str(exc)) from None
+        return controller
+
+    def build_simulator(self, with_timeline: bool = True) -> 'Simulator':
+        """Deprecated: use :func:`hvsa_sim.build.build_simulator` (the simulator's half)."""
+        from hvsa_sim.build import build_simulator
+        return build_simulator(self, with_timeline)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """A plain mapping that :func:`scenario_from_mapping` turns back into this scenario."""
+        import dataclasses
+
+        def strip(value: Any) -> Any:
+            if isinstance(value, dict):
+                return {k: strip(v) for k, v in value.items() if v is not None}
+            if isinstance(value, (list, tuple)):
+                return [strip(v) for v in value]
+            return value
+
+        return strip(dataclasses.asdict(self))
+
+
+def event_time(at: float) -> float:
+    """An event time as a message stamp carries it: whole nanoseconds, back to seconds.
+
+    A ROS run receives event times as stamps; going through the same conversion here makes the
+    offline run use the very same floating-point times.
+    """
+    return seconds(round(at * 1e9))
+
+
+def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
+    """Validate a mapping as a Scenario. Raises ConfigError naming the key."""
+    return load_dataclass(Scenario, data)
+
+
+def shipped_scenario_dirs() -> list[Path]:
+    """Where shipped scenarios are looked up: the source tree, then the installed share."""
+    dirs = [Path(__file__).resolve().parent.parent / 'config' / 'scenarios']
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        dirs.append(Path(get_package_share_directory('hvsa')) / 'config' / 'scenarios')
+    except Exception:  # noqa: BLE001  (no ament index: a plain source checkout)
+        pass
+    import sys
+    dirs.append(Path(sys.prefix) / 'share' / 'hvsa' / 'config' / 'scenarios')
+    return [d for d in dirs if d.is_dir()]
+
+
+def shipped_scenarios() -> dict[str, Path]:
+    """Shipped scenario names and their files (first folder wins)."""
+    found: dict[str, Path] = {}
+    for folder in shipped_scenario_dirs():
+        for path in sorted(folder.glob(f'*{SCENARIO_SUFFIX}')):
+            found.setdefault(path.stem, path)
+    return found
+
+
+class ScenarioNotFound(HvsaError, FileNotFoundError):
+    """Neither a shipped scenario name nor an existing file."""
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    """The file of a shipped scenario name or of a path.
+
+    Raises:
+        ScenarioNotFound: neither a shipped name nor an existing regular file.
+    """
+    if not name_or_path or '\0' in name_or_path:
+        raise ScenarioNotFound(f'scenario {name_or_path!r}: give a shipped scenario name or a '
+                               '.yaml path')
+    path = Path(name_or_path)
+    try:
+        if path.suffix in ('.yaml', '.yml') or path.exists():
+            if not path.is_file():
+                raise ScenarioNotFound(f'scenario file {name_or_path!r} does not exist or is '
+                                       'not a regular file')
+            return path
+    except OSError as exc:  # e.g. a name longer than the file system allows
+        raise ScenarioNotFound(f'scenario file {name_or_path!r:.80}: {exc.strerror}') from None
+    shipped = shipped_scenarios()
+    if name_or_path in shipped:
+        return shipped[name_or_path]
+    raise ScenarioNotFound(f'unknown scenario {name_or_path!r}; shipped scenarios: '
+                           f'{", ".join(sorted(shipped)) or "none found"}; or give a .yaml path')
+
+
+def apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Replace values of a scenario mapping by dotted keys, e.g. ``{'plant.coupling': ...}``.
+
+    Missing mappings on the way are created (the schema then says whether the key exists).
+
+    Raises:
+        ConfigError: naming the dotted key: an empty part, or a part that is not a mapping.
+    """
+    for dotted, value in overrides.items():
+        keys = str(dotted).split('.')
+        if not all(keys):
+            raise ConfigError(str(dotted), 'needs non-empty names between the dots, e.g. '
+                              'controller.gains.kp')
+        target = data
+        for depth, key in enumerate(keys[:-1]):
+            child = target.get(key)
+            if child is None:
+                child = target[key] = {}
+            if not isinstance(child, dict):
+                where = '.'.join(keys[:depth + 1])
+                raise ConfigError(str(dotted), f'cannot override inside {where}, which is '
+                                  f'{type(child).__name__} and not a mapping; set {where} '
+                                  'as a whole instead')
+            target = child
+        target[keys[-1]] = value
+    return data
+
+
+def load_scenario(name_or_path: str, overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """Load and validate a scenario by shipped name or file path.
+
+    The file is read with :func:`hvsa_control.yamlio.load_yaml_file` (YAML 1.2 floats, no
+    recursive aliases, UTF-8 text only).
+
+    Args:
+        name_or_path: e.g. ``antagonistic_ii`` or ``./my_run.yaml``.
+        overrides: dotted keys replacing values of the file, e.g. ``{'duration': 1.0}``.
+
+    Raises:
+        ScenarioNotFound, ConfigError.
+    """
+    path = resolve_scenario_path(name_or_path)
+    data = load_yaml_file(path)
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), 'must contain a mapping at the top level')
+    return scenario_from_mapping(apply_overrides(data, overrides or {}))

@@ -1,0 +1,31 @@
+"""The simulator's half of a scenario: true plant, initial state and the timeline's disturbances.
+
+The scenario itself (:mod:`hvsa_control.scenario`) is data; the controller side builds its half
+from it in hvsa_control, the simulator side builds this half here, so hvsa_control never imports
+hvsa_sim.
+"""
+
+from __future__ import annotations
+
+from hvsa_control.scenario import event_time, Scenario
+from hvsa_sim.plants import AntagonisticJointPlant
+from hvsa_sim.simulator import Simulator
+
+
+def build_simulator(scenario: Scenario, with_timeline: bool = True) -> Simulator:
+    """A simulator of the scenario's true plant at its initial state.
+
+    Args:
+        scenario: the validated scenario.
+        with_timeline: schedule the timeline's external torques (N m) too; a ROS simulator
+            receives them as messages instead.
+    """
+    plant = AntagonisticJointPlant(scenario.plant.model())
+    sim = Simulator(plant, scenario.plant.initial_state(), scenario.dt_ns, scenario.period_ns)
+    if with_timeline:
+        for event in sorted(scenario.timeline, key=lambda e: e.at):
+            if event.external_torque is not None:
+                sim.set_external_torque(event_time(event.at),
+                                        event.external_torque.time_constant,
+                                        event.external_torque.value)
+    return sim
