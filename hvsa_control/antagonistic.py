@@ -29,11 +29,15 @@ sign is chosen so that -N(P) has a positive sum; for P = [1, -1] it equals the p
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from hvsa_control.errors import ConfigError
 from hvsa_control.springs import ExponentialTendon
+
+if TYPE_CHECKING:
+    from hvsa_control.model.robot import FlexibleJointRobot
 
 FloatArray = np.ndarray
 
@@ -144,6 +148,43 @@ class AntagonisticJointModel:
                                   'motor_friction')
             changes[name] = getattr(self, name) * float(factor)
         return replace(self, **changes)
+
+    @classmethod
+    def from_robot(cls, robot: FlexibleJointRobot, key: str = 'robot',
+                   samples: int = 16) -> AntagonisticJointModel:
+        """The model of a robot with exponential tendons and constant link inertia.
+
+        M is read from the robot's links through Pinocchio (CRBA at the neutral
+        configuration). Paper 000's model has a constant M and no gravity, so the robot must
+        have both: M and g(q) are compared at ``samples`` configurations over the joint range.
+
+        Raises:
+            ConfigError: naming ``key``: the robot does not fit paper 000's model.
+        """
+        from hvsa_control.model.transmission import TendonTransmission
+        t = robot.transmission
+        if not isinstance(t, TendonTransmission) or not isinstance(t.spring, ExponentialTendon):
+            raise ConfigError(key, f'robot {robot.name!r} has a {t.kind} transmission; this '
+                              'law needs exponential tendons (transmission.type: '
+                              'exponential_tendon)')
+        links, data = robot.links, robot.create_data()
+        mass = links.mass_matrix(data, links.neutral())
+        lower, upper = links.sample_range()
+        rng = np.random.default_rng(0)
+        for q in rng.uniform(lower, upper, size=(samples, links.n)):
+            other, g = links.mass_matrix(data, q), links.gravity(data, q)
+            if not np.allclose(other, mass, rtol=1e-9, atol=1e-12):
+                raise ConfigError(key, f'robot {robot.name!r}: the link inertia changes with q '
+                                  f'({mass.tolist()} at q = 0, {other.tolist()} at q = '
+                                  f'{q.tolist()}); the laws of paper 000 need a constant M')
+            if np.max(np.abs(g)) > 1e-9:
+                raise ConfigError(key, f'robot {robot.name!r}: gravity acts on the links '
+                                  f'(g = {g.tolist()} N m at q = {q.tolist()}); the laws of '
+                                  'paper 000 have no gravity term')
+        return cls(link_inertia=mass, motor_inertia=robot.motors.inertia.copy(),
+                   coupling=t.coupling.copy(), tendon_stiffness=np.asarray(t.spring.k).copy(),
+                   tendon_gamma=np.asarray(t.spring.gamma).copy(),
+                   motor_friction=robot.motors.friction.copy())
 
     def elongation(self, q: FloatArray, theta: FloatArray) -> FloatArray:
         """Tendon elongation x = theta - P^T q, rad (eq. 14)."""

@@ -262,10 +262,11 @@ def parse_request(argv: Sequence[str]) -> Request:
         scenario = _scenario('SCENARIO', args.play_scenario)
         if args.scenario is not None:
             nodes = _scenario('--scenario', args.scenario).plant
-            if (nodes.joint_names, nodes.coupling) != (scenario.plant.joint_names,
-                                                       scenario.plant.coupling):
-                raise BadArgument('--scenario', f'its joints {list(nodes.joint_names)} and '
-                                  f'coupling differ from those of SCENARIO '
+            same = ('robot', 'joint_names', 'motor_names', 'coupling')
+            if ([getattr(nodes, k) for k in same]
+                    != [getattr(scenario.plant, k) for k in same]):
+                raise BadArgument('--scenario', f'its robot, joints {list(nodes.joint_names)} '
+                                  f'or coupling differ from those of SCENARIO '
                                   f'{args.play_scenario!r}; the nodes must run a scenario '
                                   'with the same robot')
     else:

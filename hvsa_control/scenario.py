@@ -19,7 +19,7 @@ Example (``config/scenarios/antagonistic_ii.yaml``)::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping, TYPE_CHECKING
 
@@ -32,6 +32,9 @@ from hvsa_control.controller import Controller
 from hvsa_control.errors import ConfigError, HvsaError, InputError
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import gains_from_mapping, Law
+from hvsa_control.model.errors import JointMismatchError
+from hvsa_control.model.robot import FlexibleJointRobot, load_robot
+from hvsa_control.model.transmission import TendonTransmission
 from hvsa_control.reference import Waypoint
 from hvsa_control.yamlio import load_yaml_file
 
@@ -74,10 +77,24 @@ class InitialState:
     theta_d: tuple[float, ...] = ()  # rad/s
 
 
+#: Plant fields that a robot file sets; a scenario that names a robot leaves them out.
+ROBOT_PARAMETERS = ('link_inertia', 'motor_inertia', 'coupling', 'tendon_stiffness',
+                    'tendon_gamma', 'motor_friction')
+
+
 @dataclass(frozen=True)
 class PlantConfig:
-    """An antagonistic tendon joint (paper 000, Table II values are the defaults)."""
+    """The true plant: a robot (file or shipped name), or paper 000's antagonistic joint.
 
+    With ``robot`` set (``robot: antagonistic_joint``, ``robot: panda_fj`` or the path of a robot
+    file, see :mod:`hvsa_control.model.robot`), the link dynamics come from the robot's URDF
+    through Pinocchio and the transmission and motors from its file; the parameter fields
+    below must then be left out, and the names, if given, must be the robot's. Without it the
+    parameter fields describe an antagonistic tendon joint (paper 000, Table II values are the
+    defaults).
+    """
+
+    robot: str = ''                                                 # robot name or file
     type: str = 'antagonistic_joint'
     link_inertia: Matrix = ((1.0,),)                                # kg m^2, n x n
     motor_inertia: tuple[float, ...] = (0.5, 0.5)                   # kg m^2, per motor
@@ -89,29 +106,91 @@ class PlantConfig:
     motor_names: tuple[str, ...] = ('motor_1', 'motor_2')
     tendon_names: tuple[str, ...] = ('tendon_1', 'tendon_2')
     initial: InitialState = field(default_factory=InitialState)
+    #: The loaded robot (robot mode only); built once when the scenario is validated.
+    _robot: FlexibleJointRobot | None = field(default=None, init=False, repr=False,
+                                              compare=False)
 
     def __post_init__(self) -> None:
         if self.type != 'antagonistic_joint':
             raise ConfigError('type', f'unknown plant type {self.type!r}; allowed: '
                               'antagonistic_joint')
-        model = self.model()
-        n, m = model.n_joints, model.n_tendons
+        if self.robot:
+            self._adopt_robot()
+        n, m = self.n_joints, self.n_motors
         for key, names, size in (('joint_names', self.joint_names, n),
                                  ('motor_names', self.motor_names, m),
-                                 ('tendon_names', self.tendon_names, m)):
+                                 ('tendon_names', self.tendon_names, len(self.tendon_names)
+                                  if self.robot else m)):
             if len(names) != size or len(set(names)) != size or not all(names):
                 raise ConfigError(key, f'needs {size} distinct non-empty names, got '
                                   f'{list(names)}')
             if any(len(name) > MAX_NAME or not name.isprintable() for name in names):
                 raise ConfigError(key, f'names must be printable and at most {MAX_NAME} '
                                   f'characters, got {list(names)!r:.80}')
+        if not self.robot:
+            self.model()  # refuses non-physical parameters by name
         for key, size in (('q', n), ('qd', n), ('theta', m), ('theta_d', m)):
             value = getattr(self.initial, key)
             if value and len(value) != size:
                 raise ConfigError(f'initial.{key}', f'needs {size} values, got {len(value)}')
 
+    def _adopt_robot(self) -> None:
+        """Load the robot, refuse parameters it already sets, take its names."""
+        defaults = {f.name: f.default for f in fields(PlantConfig)}
+        for key in ROBOT_PARAMETERS:
+            if getattr(self, key) != defaults[key]:
+                raise ConfigError(key, f'is set by the robot file of robot {self.robot!r}; '
+                                  'leave it out of the scenario (or drop plant.robot)')
+        robot = load_robot(self.robot)
+        if len(robot.name) > MAX_NAME:
+            raise ConfigError('robot', f'robot name must be at most {MAX_NAME} characters')
+        tendons = (tuple(f'tendon_{i + 1}' for i in range(robot.m))
+                   if isinstance(robot.transmission, TendonTransmission)
+                   else tuple(f'spring_{j}' for j in robot.joint_names))
+        for key, theirs in (('joint_names', robot.joint_names),
+                            ('motor_names', robot.motor_names), ('tendon_names', tendons)):
+            given = getattr(self, key)
+            if given != defaults[key] and tuple(given) != tuple(theirs):
+                raise JointMismatchError(key, f'{list(given)} differ from the names of robot '
+                                         f'{self.robot!r}, {list(theirs)} (joints from its '
+                                         'URDF); give the same names in the same order, or '
+                                         'leave them out')
+            object.__setattr__(self, key, tuple(theirs))
+        object.__setattr__(self, '_robot', robot)
+
+    @property
+    def n_joints(self) -> int:
+        """n, link joints."""
+        return self._robot.n if self._robot is not None else len(self.coupling)
+
+    @property
+    def n_motors(self) -> int:
+        """m, motors."""
+        return self._robot.m if self._robot is not None else len(self.coupling[0])
+
+    @property
+    def n_pretension(self) -> int:
+        """Null-space directions of the tendon coupling (m - n); 0 without tendons."""
+        if self._robot is not None and not isinstance(self._robot.transmission,
+                                                      TendonTransmission):
+            return 0
+        return self.n_motors - self.n_joints
+
+    def robot_model(self) -> FlexibleJointRobot | None:
+        """The robot of ``plant.robot`` (None for a plant given by its parameters)."""
+        return self._robot
+
     def model(self) -> AntagonisticJointModel:
-        """The true plant parameters as a model."""
+        """The true plant parameters as an antagonistic-joint model (paper 000).
+
+        For a robot, M comes from its URDF through Pinocchio (see
+        :meth:`AntagonisticJointModel.from_robot`).
+
+        Raises:
+            ConfigError: the robot is not an antagonistic tendon joint.
+        """
+        if self._robot is not None:
+            return AntagonisticJointModel.from_robot(self._robot, 'plant.robot')
         return AntagonisticJointModel(
             link_inertia=np.array(self.link_inertia), motor_inertia=np.array(self.motor_inertia),
             coupling=np.array(self.coupling), tendon_stiffness=np.array(self.tendon_stiffness),
@@ -120,7 +199,7 @@ class PlantConfig:
 
     def initial_state(self) -> np.ndarray:
         """Stacked (q, qd, theta, theta_d), zeros where not given."""
-        n, m = len(self.coupling), len(self.coupling[0])
+        n, m = self.n_joints, self.n_motors
         parts = []
         for key, size in (('q', n), ('qd', n), ('theta', m), ('theta_d', m)):
             value = getattr(self.initial, key)
@@ -230,8 +309,7 @@ class Scenario:
             _multiple('record_period', self.record_period, self.control_period,
                       'control_period')
         _multiple('duration', self.duration, self.control_period, 'control_period')
-        model = self.plant.model()
-        n, p = model.n_joints, model.n_pretension
+        n, p = self.plant.n_joints, self.plant.n_pretension
         for i, event in enumerate(self.timeline):
             key = f'timeline[{i}]'
             if event.pretension is not None:
@@ -337,16 +415,19 @@ class Scenario:
 
     def to_mapping(self) -> dict[str, Any]:
         """A plain mapping that :func:`scenario_from_mapping` turns back into this scenario."""
-        import dataclasses
+        return _plain(self)
 
-        def strip(value: Any) -> Any:
-            if isinstance(value, dict):
-                return {k: strip(v) for k, v in value.items() if v is not None}
-            if isinstance(value, (list, tuple)):
-                return [strip(v) for v in value]
-            return value
 
-        return strip(dataclasses.asdict(self))
+def _plain(value: Any) -> Any:
+    """A dataclass as nested dicts and lists of its init fields (None values left out)."""
+    if hasattr(value, '__dataclass_fields__'):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)
+                if f.init and getattr(value, f.name) is not None}
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
 
 
 def event_time(at: float) -> float:

@@ -29,6 +29,7 @@ from hvsa_control.cmd_plan import BadArgument, CONTROLLER_NODE, ParameterSetting
 from hvsa_control.cmd_plan import PRETENSION_RAMP, PRETENSION_RAMP_RANGE, PretensionCommand
 from hvsa_control.cmd_plan import SIM_NODE, TORQUE_TIME_CONSTANT, TORQUE_TIME_CONSTANT_RANGE
 from hvsa_control.cmd_plan import TorqueCommand, TrajectoryCommand
+from hvsa_control.model import FlexibleJointRobot, load_robot
 from hvsa_control.ros_io import joint_state, SETPOINT, STREAM
 from hvsa_control.scenario import load_scenario
 from ros_helpers import claim_domain_id, ros_env, ros_process, RosTestContext
@@ -41,6 +42,11 @@ NS = '/hvsa'
 
 def study_yaml() -> dict[str, Any]:
     return yaml.safe_load(STUDY_FILE.read_text())
+
+
+def study_robot() -> FlexibleJointRobot:
+    """The robot the study file names (its joints come from the robot's URDF)."""
+    return load_robot(study_yaml()['plant']['robot'])
 
 
 def ns_of(seconds: float) -> int:
@@ -57,7 +63,7 @@ def test_trajectory_to_one_point_in_the_joint_order_of_the_scenario() -> None:
     command = request.setpoint
     assert isinstance(command, TrajectoryCommand)
     assert request.namespace == NS and request.wait == 10.0
-    assert list(command.joint_names) == study_yaml()['plant']['joint_names']
+    assert command.joint_names == study_robot().joint_names
     assert command.start_ns == 2 * 10**9
     assert [(p.time_ns, p.positions) for p in command.points] == [(500_000_000, (0.2,))]
     msg = trajectory_message(command)
@@ -122,7 +128,7 @@ def test_bad_input_is_refused_naming_the_argument(argv: list[str], argument: str
 def test_play_refuses_a_scenario_option_for_another_robot(tmp_path: Path) -> None:
     other = study_yaml()
     assert parse_request(['play', STUDY, '--scenario', 'antagonistic_pd']).plan is not None
-    other['plant']['joint_names'] = ['elbow']
+    other['plant'] = {'joint_names': ['elbow']}  # Table II parameters, another joint name
     path = tmp_path / 'elbow.yaml'
     path.write_text(yaml.safe_dump(other))
     with pytest.raises(BadArgument, match='same robot') as info:
@@ -147,8 +153,8 @@ def test_bad_input_exits_2_before_ros_is_initialised(monkeypatch: pytest.MonkeyP
 
 
 def test_pretension_has_one_value_per_null_space_direction() -> None:
-    coupling = study_yaml()['plant']['coupling']
-    n_directions = len(coupling[0]) - len(coupling)  # n_tendons - n_joints
+    robot = study_robot()
+    n_directions = robot.m - robot.n  # n_tendons - n_joints
     command = parse_request(['pretension', '7.5', '--ramp', '0.25']).setpoint
     assert isinstance(command, PretensionCommand)
     assert command.values == (7.5,) * n_directions and command.ramp == 0.25
@@ -230,7 +236,7 @@ def test_play_plan_of_the_study_scenario() -> None:
             assert isinstance(command, TrajectoryCommand)
             msg = trajectory_message(command)
             assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == split(at_ns)
-            assert msg.joint_names == data['plant']['joint_names']
+            assert tuple(msg.joint_names) == study_robot().joint_names
             (point,) = msg.points
             assert list(point.positions) == event['trajectory']['goal']
             assert (point.time_from_start.sec, point.time_from_start.nanosec) == split(

@@ -5,6 +5,7 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import yaml
 
@@ -34,12 +35,14 @@ def test_perturbed_scenarios_give_the_controller_the_papers_errors():
     assert scenario.plant.model().motor_inertia == pytest.approx([0.5, 0.5])
 
 
+#: A plant given by its parameters instead of a robot file (paper 000's antagonistic joint).
+PARAMETERS = {'plant.robot': ''}
 BAD = [
     ({'plant.mass': 1.0}, 'plant.mass', 'unknown key'),
-    ({'plant.motor_inertia': 'heavy'}, 'plant.motor_inertia', 'expected a list'),
-    ({'plant.motor_inertia': [0.5, 0.0]}, 'plant.motor_inertia', '> 0'),
-    ({'plant.link_inertia': [[-1.0]]}, 'plant.link_inertia', 'positive definite'),
-    ({'plant.tendon_stiffness': [500.0, -1.0]}, 'plant.tendon_stiffness', '> 0'),
+    ({**PARAMETERS, 'plant.motor_inertia': 'heavy'}, 'plant.motor_inertia', 'expected a list'),
+    ({**PARAMETERS, 'plant.motor_inertia': [0.5, 0.0]}, 'plant.motor_inertia', '> 0'),
+    ({**PARAMETERS, 'plant.link_inertia': [[-1.0]]}, 'plant.link_inertia', 'positive definite'),
+    ({**PARAMETERS, 'plant.tendon_stiffness': [500.0, -1.0]}, 'plant.tendon_stiffness', '> 0'),
     ({'dt': 0.0}, 'dt', '> 0'),
     ({'dt': 'fast'}, 'dt', 'expected a number'),
     ({'control_period': 1.5e-4}, 'control_period', 'multiple of dt'),
@@ -51,7 +54,8 @@ BAD = [
     ({'controller.gains.kp': 'stiff'}, 'controller.gains.kp', 'a list of numbers'),
     ({'controller.gains.kz1': [[1.0, 2.0], [3.0]]}, 'controller.gains.kz1', 'equal length'),
     ({'controller.gains.kz1': [1.0, 2.0, 3.0]}, 'controller.gains.kz1', 'needs 2 diagonal'),
-    ({'plant.link_inertia': [[1.0], [1.0, 2.0]]}, 'plant.link_inertia', 'equal length'),
+    ({**PARAMETERS, 'plant.link_inertia': [[1.0], [1.0, 2.0]]}, 'plant.link_inertia',
+     'equal length'),
     ({'duration': 10**400}, 'duration', 'finite'),
     ({'duration': 1e10}, 'duration', 'ROS stamp'),
     ({'timeline': [{'at': 0.0, 'pretension': {'value': [-1.0]}}]}, 'pretension.value', 'push'),
@@ -61,6 +65,11 @@ BAD = [
     # No pretension but a fast move: the reference needs a pushing tendon.
     ({'timeline': [{'at': 1.0, 'trajectory': {'goal': [0.2], 'duration': 0.5}}]}, 'timeline',
      'would push'),
+    # A plant that names a robot takes its parameters and names from the robot file.
+    ({'plant.motor_inertia': [0.5, 0.6]}, 'plant.motor_inertia', 'set by the robot file'),
+    ({'plant.joint_names': ['elbow']}, 'plant.joint_names', 'differ from the names of robot'),
+    ({'plant.robot': 'no_such_robot'}, 'plant.robot', 'shipped robots: antagonistic_joint'),
+    ({'plant.robot': 'lwr_joint2'}, 'timeline[0].pretension', 'needs 0 value(s)'),
 ]
 
 
@@ -74,7 +83,7 @@ def test_bad_scenarios_are_refused_by_name(overrides, key, text):
 
 def test_cli_refuses_a_bad_file_with_exit_2_and_writes_nothing(tmp_path):
     data = yaml.safe_load((REPO / 'config' / 'scenarios' / 'antagonistic_ii.yaml').read_text())
-    data['plant']['motor_inertia'] = [0.5, -0.5]
+    data['plant'] = {'motor_inertia': [0.5, -0.5]}  # Table II otherwise
     path = tmp_path / 'bad.yaml'
     path.write_text(yaml.safe_dump(data))
     bag = tmp_path / 'bag'
@@ -141,3 +150,44 @@ def test_the_loader_refuses_what_plain_pyyaml_would_let_through(text, problem):
     with pytest.raises(ConfigError, match=re.escape(problem)) as info:
         load_yaml(text, 'source.yaml')
     assert info.value.key == 'source.yaml'
+
+
+TABLE_II = {'plant.robot': '', 'plant.link_inertia': [[1.0]], 'plant.motor_inertia': [0.5, 0.5],
+            'plant.coupling': [[1.0, -1.0]], 'plant.tendon_stiffness': [500.0, 500.0],
+            'plant.tendon_gamma': [1.0, 1.0], 'plant.motor_friction': [0.001, 0.001]}
+
+
+@pytest.mark.parametrize('name', ['antagonistic_ii', 'antagonistic_pd_perturbed'])
+def test_the_antagonistic_robot_runs_exactly_as_its_table_ii_parameters(name):
+    """The shipped robot antagonistic_joint (M from its URDF through Pinocchio) and the same
+    plant given by the paper's numbers give the same run, bit for bit."""
+    from hvsa_sim.runner import simulate
+    short = {'duration': 2.2}  # pretension ramp and the start of the move
+    robot, table = load_scenario(name, short), load_scenario(name, {**short, **TABLE_II})
+    assert robot.plant.robot == 'antagonistic_joint' and not table.plant.robot
+    a, b = simulate(robot), simulate(table)
+    assert a.fault is None and b.fault is None
+    for key in ('state', 'command', 'applied', 'diagnostics', 'force', 'link_torque'):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+    assert np.abs(a.state[:, 0]).max() > 0.01  # the link moved: the comparison means something
+
+
+def test_a_robot_that_is_no_antagonistic_joint_is_refused_by_paper_000s_laws():
+    with pytest.raises(ConfigError, match='exponential_tendon') as info:
+        load_scenario('antagonistic_ii', {'plant.robot': 'lwr_joint2', 'timeline': []})
+    assert info.value.key == 'plant.robot'
+
+
+def test_a_robot_file_with_non_physical_parameters_is_refused_naming_the_value(tmp_path):
+    robot = yaml.safe_load((REPO / 'config' / 'robots' / 'antagonistic_joint.yaml').read_text())
+    robot['motors']['inertia'] = [0.5, -0.5]
+    robot['links']['urdf'] = str(REPO / 'urdf' / 'antagonistic_joint.urdf')
+    path = tmp_path / 'bad_robot.yaml'
+    path.write_text(yaml.safe_dump(robot))
+    with pytest.raises(ConfigError, match=r'> 0 kg m\^2.*-0\.5'):
+        load_scenario('antagonistic_ii', {'plant.robot': str(path)})
+    robot['motors']['inertia'] = [0.5, 0.5]
+    robot['links']['urdf'] = str(tmp_path / 'missing.urdf')
+    path.write_text(yaml.safe_dump(robot))
+    with pytest.raises(ConfigError, match='missing.urdf'):
+        load_scenario('antagonistic_ii', {'plant.robot': str(path)})

@@ -9,16 +9,10 @@ dt: 1.0e-4               # s, RK4 step
 control_period: 1.0e-4   # s
 record_period: 1.0e-3    # s, bag sample period (1 kHz)
 plant:
-  type: antagonistic_joint
-  link_inertia: [[1.0]]              # kg m^2, M
-  motor_inertia: [0.5, 0.5]          # kg m^2, M_theta
-  coupling: [[1.0, -1.0]]            # m, P
-  tendon_stiffness: [500.0, 500.0]   # N m / rad, k_t
-  tendon_gamma: [1.0, 1.0]           # 1 / rad
-  motor_friction: [0.001, 0.001]     # N m s / rad, f_f0
-  joint_names: [joint]
-  motor_names: [motor_1, motor_2]
-  tendon_names: [tendon_1, tendon_2]
+  # Table II: M = 1 kg m^2 (urdf/antagonistic_joint.urdf, through Pinocchio), M_theta = 0.5
+  # kg m^2, P = [1, -1], k_t = 500 N m/rad, gamma = 1 1/rad, f_f0 = 0.001 N m s/rad
+  # (config/robots/antagonistic_joint.yaml); joint `joint`, motors motor_1/2, tendons tendon_1/2.
+  robot: antagonistic_joint
 controller:
   law: motor_pd
   gains:                          # paper 000, eq. (52)
