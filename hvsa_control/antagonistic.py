@@ -186,6 +186,11 @@ class AntagonisticJointModel:
                    tendon_gamma=np.asarray(t.spring.gamma).copy(),
                    motor_friction=robot.motors.friction.copy())
 
+    def force_bound(self, stiffness_range: float) -> FloatArray:
+        """f_max = (R - 1) k_t per tendon, N m: the force where a tendon is R times stiffer
+        than slack (see :mod:`hvsa_control.limits`)."""
+        return (stiffness_range - 1.0) * self.tendon_stiffness
+
     def elongation(self, q: FloatArray, theta: FloatArray) -> FloatArray:
         """Tendon elongation x = theta - P^T q, rad (eq. 14)."""
         return theta - self.coupling.T @ q

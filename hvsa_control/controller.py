@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.elastic import ControllerModel
 from hvsa_control.errors import InputError
 from hvsa_control.laws.base import Command, Law, MeasuredState
 from hvsa_control.limits import decaying_hold, InputLimits, OutputLimiter, OutputLimits
@@ -72,7 +72,7 @@ class Controller:
             this long (see :class:`~hvsa_control.limits.OutputLimiter`).
     """
 
-    def __init__(self, law: Law, model: AntagonisticJointModel, joint_names: Sequence[str],
+    def __init__(self, law: Law, model: ControllerModel, joint_names: Sequence[str],
                  initial_position: FloatArray, pretension_ramp: float = 1.0,
                  torque_time_constant: float = 0.0, limits: InputLimits | None = None,
                  output_limits: OutputLimits | None = None,

@@ -38,7 +38,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.elastic import ControllerModel
 from hvsa_control.errors import ConfigError, InputError
 
 FloatArray = np.ndarray
@@ -93,18 +93,18 @@ class InputLimits:
                 raise ConfigError(name, f'must be >= 1, got {getattr(self, name)}')
 
     @classmethod
-    def from_model(cls, model: AntagonisticJointModel, stiffness_range: float = STIFFNESS_RANGE,
+    def from_model(cls, model: ControllerModel, stiffness_range: float = STIFFNESS_RANGE,
                    **overrides: Any) -> InputLimits:
         """Limits derived from the model: f_max = (R - 1) k_t per tendon."""
         _positive('stiffness_range', stiffness_range)
-        forces = tuple(float(f) for f in (stiffness_range - 1.0) * model.tendon_stiffness)
+        forces = tuple(float(f) for f in model.force_bound(stiffness_range))
         return replace(cls(forces, stiffness_range), **overrides)
 
     @property
     def force_bound(self) -> FloatArray:
         return np.asarray(self.max_tendon_force)
 
-    def check_pretension(self, model: AntagonisticJointModel,
+    def check_pretension(self, model: ControllerModel,
                          value: Sequence[float] | FloatArray) -> None:
         """Refuse a pretension w_n (N m) whose tendon forces -N(P) w_n exceed f_max."""
         w = np.asarray(value, dtype=float).reshape(-1)
@@ -117,7 +117,7 @@ class InputLimits:
                 f'bound is max_tendon_force = {list(self.max_tendon_force)} N m ((R - 1) k_t '
                 f'with stiffness range R = {self.stiffness_range})')
 
-    def check_external_torque(self, model: AntagonisticJointModel,
+    def check_external_torque(self, model: ControllerModel,
                               value: Sequence[float] | FloatArray) -> None:
         """Refuse an external-torque estimate (N m) whose tendon forces P^+ tau exceed f_max."""
         tau = np.asarray(value, dtype=float).reshape(-1)

@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from hvsa_control.antagonistic import AntagonisticJointModel
+from hvsa_control.elastic import ControllerModel
 from hvsa_control.errors import InputError
 from hvsa_control.trajectories import Channel, MOVE_ORDER, Reference, Values
 
@@ -312,7 +313,7 @@ class ReferenceGenerator:
     #: when copied with ``prune_before`` (bounds the per-cycle cost of a long run).
     FOLD_SEGMENTS = 32
 
-    def __init__(self, model: AntagonisticJointModel, initial_position: FloatArray,
+    def __init__(self, model: ControllerModel, initial_position: FloatArray,
                  max_force: FloatArray | None = None) -> None:
         self.model = model
         self.max_force = None if max_force is None else np.asarray(max_force, dtype=float)
@@ -420,10 +421,12 @@ class ReferenceGenerator:
         points), all at once: a few ms of CPU for seconds of reference. The controller node
         runs it in its planner thread, never on the control path.
         """
+        model = self.model
+        if not isinstance(model, AntagonisticJointModel):
+            return  # linear elastic joints transmit either sign: nothing can push
         end = max(self.horizon(), t_from)
         count = min(max_samples, int(math.ceil((end - t_from) / step)) + 1)
         t = np.linspace(t_from, end, max(count, 1))
-        model = self.model
         accel = self.link.evaluate_many(t)[2]                      # (n, K)
         tau = self.external_torque.evaluate_many(t)[0]             # (n, K)
         pretension = self.pretension.evaluate_many(t)[0]           # (p, K)

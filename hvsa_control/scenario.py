@@ -29,9 +29,11 @@ from hvsa_control.antagonistic import AntagonisticJointModel
 from hvsa_control.clock import nanoseconds, seconds, STAMP_MAX_S
 from hvsa_control.config import load_dataclass, Matrix
 from hvsa_control.controller import Controller
+from hvsa_control.elastic import ControllerModel, ElasticJointModel
 from hvsa_control.errors import ConfigError, HvsaError, InputError
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import gains_from_mapping, Law
+from hvsa_control.laws.fj_common import RobotGains
 from hvsa_control.model.errors import JointMismatchError
 from hvsa_control.model.robot import FlexibleJointRobot, load_robot
 from hvsa_control.model.transmission import TendonTransmission
@@ -359,14 +361,43 @@ class Scenario:
             return 1
         return int(round(self.record_period / self.control_period))
 
-    def controller_model(self) -> AntagonisticJointModel:
+    def controller_model(self) -> ControllerModel:
+        """The controller's model: the plant's, scaled by ``controller.model_scale``.
+
+        A robot with linear elastic joints gives an :class:`ElasticJointModel` (no model_scale
+        for it yet); any other plant an :class:`AntagonisticJointModel`.
+        """
+        robot = self.plant.robot_model()
+        if robot is not None and robot.linear_elastic is not None:
+            if self.controller.model_scale:
+                raise ConfigError('controller.model_scale', f'is not supported for robot '
+                                  f'{self.plant.robot!r} (linear elastic joints); give the '
+                                  'controller its own robot file instead')
+            return ElasticJointModel(robot)
         return self.plant.model().scaled(**self.controller.model_scale)
 
     def build_law(self) -> Law:
+        """The law with its gains, built on the controller's model.
+
+        Laws whose gains declare their shapes from the robot (paper 003's) take the robot;
+        paper 000's laws take the antagonistic-joint model.
+
+        Raises:
+            ConfigError: naming the gain, or ``controller.law`` for a law the plant cannot run.
+        """
         entry = law_entry(self.controller.law)
         gains = gains_from_mapping(entry.gains_type, self.controller.gains, 'controller.gains')
+        robot_law = issubclass(entry.gains_type, RobotGains)
+        model = self.controller_model()
+        if robot_law != isinstance(model, ElasticJointModel):
+            need = ('a robot with linear elastic joints' if robot_law
+                    else 'an antagonistic tendon joint')
+            raise ConfigError('controller.law', f'law {entry.name!r} needs {need}; the plant '
+                              f'is {self.plant.robot or "a tendon joint"!r}')
         try:
-            return entry.factory(self.controller_model(), gains)
+            if isinstance(model, ElasticJointModel):
+                return entry.factory(model.robot, gains)
+            return entry.factory(model, gains)
         except ConfigError as exc:
             if exc.key.startswith('gains.'):  # the law names its gains; say where they are
                 raise ConfigError(f'controller.{exc.key}', exc.problem) from None

@@ -8,19 +8,29 @@ hvsa_sim.
 from __future__ import annotations
 
 from hvsa_control.scenario import event_time, Scenario
+from hvsa_sim.elastic_plant import ElasticJointPlant
 from hvsa_sim.plants import AntagonisticJointPlant
-from hvsa_sim.simulator import Simulator
+from hvsa_sim.simulator import Plant, Simulator
 
 
 def build_simulator(scenario: Scenario, with_timeline: bool = True) -> Simulator:
     """A simulator of the scenario's true plant at its initial state.
+
+    A robot with linear elastic joints is integrated as an :class:`ElasticJointPlant`
+    (Pinocchio's ABA for the links); a tendon joint as an :class:`AntagonisticJointPlant`
+    (the closed form of the same model, paper 000 eqs. 11-15).
 
     Args:
         scenario: the validated scenario.
         with_timeline: schedule the timeline's external torques (N m) too; a ROS simulator
             receives them as messages instead.
     """
-    plant = AntagonisticJointPlant(scenario.plant.model())
+    robot = scenario.plant.robot_model()
+    plant: Plant
+    if robot is not None and robot.linear_elastic is not None:
+        plant = ElasticJointPlant(robot)
+    else:
+        plant = AntagonisticJointPlant(scenario.plant.model())
     sim = Simulator(plant, scenario.plant.initial_state(), scenario.dt_ns, scenario.period_ns)
     if with_timeline:
         for event in sorted(scenario.timeline, key=lambda e: e.at):

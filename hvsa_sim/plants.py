@@ -35,6 +35,10 @@ from hvsa_control.laws.base import MeasuredState
 
 FloatArray = np.ndarray
 
+#: Default bound on each tendon's force as a multiple of its k_t: the tendon is then
+#: 1 + TENDON_FORCE_FACTOR times stiffer than slack (f = k_t (exp(gamma x) - 1)).
+TENDON_FORCE_FACTOR = 10.0
+
 
 @dataclass
 class PlantOutputs:
@@ -106,6 +110,9 @@ class AntagonisticJointPlant:
     Args:
         model: true plant parameters.
     """
+
+    #: How a state fault names the spring quantity and its strain.
+    spring_symbols = ('tendon force f_t', 'elongation')
 
     def __init__(self, model: AntagonisticJointModel) -> None:
         self.model = model
@@ -221,6 +228,24 @@ class AntagonisticJointPlant:
     def elongation(self, x: FloatArray) -> FloatArray:
         """Tendon elongations theta - P^T q at state x, rad."""
         return x @ self._c_t
+
+    def spring_force(self, elongation: FloatArray) -> FloatArray:
+        """Tendon forces f_t for elongations (rad), N m."""
+        return self._spring.force(elongation)
+
+    def default_force_bound(self) -> FloatArray:
+        """TENDON_FORCE_FACTOR k_t per tendon, N m (see ``StateLimits``)."""
+        return TENDON_FORCE_FACTOR * self._k
+
+    def elongation_bounds(self, force_bound: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Elongations (rad) within which f_t <= force_bound; a slack tendon is never refused
+        (its force is bounded below by -k_t)."""
+        return (np.full(self.m, -np.inf),
+                np.log1p(force_bound / self._k) / self._gamma)
+
+    def brake_gains(self, stiffness: float = 0.0, damping: float = 0.0) -> BrakeGains:
+        """Brake gains for this plant (see :meth:`BrakeGains.for_model`)."""
+        return BrakeGains.for_model(self.model, stiffness, damping)
 
     def outputs(self, x: FloatArray) -> PlantOutputs:
         """Tendon elongations and forces and the link torque at state x."""

@@ -24,14 +24,16 @@ from hvsa_control.clock import seconds
 from hvsa_control.errors import HvsaError, InputError
 from hvsa_control.laws.base import MeasuredState
 from hvsa_control.trajectories import Channel, Values
+from hvsa_sim.elastic_plant import ElasticJointPlant
 from hvsa_sim.integrator import rk4_step
-from hvsa_sim.plants import AntagonisticJointPlant, Brake, BrakeGains, PlantOutputs
+from hvsa_sim.plants import (AntagonisticJointPlant, Brake, BrakeGains, PlantOutputs,
+                             TENDON_FORCE_FACTOR)
 
 FloatArray = np.ndarray
-
-#: Default bound on each tendon's force as a multiple of its k_t: the tendon is then
-#: 1 + TENDON_FORCE_FACTOR times stiffer than slack (f = k_t (exp(gamma x) - 1)).
-TENDON_FORCE_FACTOR = 10.0
+#: The plants a simulator integrates: tendon joints (paper 000) or linear elastic joints
+#: (paper 003). Both give spring outputs, their bounds and the motor brake.
+Plant = AntagonisticJointPlant | ElasticJointPlant
+__all__ = ['Plant', 'PlantFault', 'Simulator', 'StateLimits', 'TENDON_FORCE_FACTOR']
 
 
 @dataclass(frozen=True)
@@ -44,10 +46,13 @@ class StateLimits:
     Attributes:
         max_link_speed: bound on |qd|, rad/s.
         max_motor_speed: bound on |theta_d|, rad/s.
-        max_tendon_force: bound on each tendon force f_t, N m; None: TENDON_FORCE_FACTOR k_t
-            of each tendon (a tendon force bounded that way also bounds the elongation, to
-            ln(1 + f_max / k_t) / gamma). A slack tendon's force is bounded below by -k_t in
-            the model, so only tension is bounded.
+        max_tendon_force: bound on each spring force, N m; None: the plant's default. Tendons:
+            TENDON_FORCE_FACTOR k_t of each tendon (a tendon force bounded that way also
+            bounds the elongation, to ln(1 + f_max / k_t) / gamma; a slack tendon's force is
+            bounded below by -k_t in the model, so only tension is bounded). Linear elastic
+            joints: ELASTIC_TORQUE_FACTOR times the URDF effort limit of each joint, on |K x|,
+            which bounds the deflection to |x| <= f_max / K
+            (:mod:`hvsa_sim.elastic_plant`).
     """
 
     max_link_speed: float = 50.0
@@ -60,12 +65,12 @@ class StateLimits:
             if value is not None and not (math.isfinite(value) and value > 0.0):
                 raise HvsaError(f'{name}: must be finite and > 0, got {value}')
 
-    def tendon_force_bound(self, plant: AntagonisticJointPlant) -> FloatArray:
-        """The bound on each tendon force, N m."""
-        k = plant.model.tendon_stiffness
+    def tendon_force_bound(self, plant: Plant) -> FloatArray:
+        """The bound on each spring (tendon or joint) force, N m."""
+        default = plant.default_force_bound()
         if self.max_tendon_force is None:
-            return TENDON_FORCE_FACTOR * k
-        return np.full(k.shape, float(self.max_tendon_force))
+            return default
+        return np.full(default.shape, float(self.max_tendon_force))
 
 
 class PlantFault(HvsaError):
@@ -110,7 +115,7 @@ class Simulator:
         PlantFault: x0 itself is outside the limits.
     """
 
-    def __init__(self, plant: AntagonisticJointPlant, x0: FloatArray, dt_ns: int,
+    def __init__(self, plant: Plant, x0: FloatArray, dt_ns: int,
                  period_ns: int, limits: StateLimits | None = None) -> None:
         if period_ns % dt_ns:
             raise ValueError('the control period must be a multiple of dt')
@@ -140,9 +145,8 @@ class Simulator:
         self._speed_bound = np.concatenate((np.full(plant.n, limits.max_link_speed),
                                             np.full(plant.m, limits.max_motor_speed)))
         self._force_bound = limits.tendon_force_bound(plant)
-        model = plant.model
-        self._elongation_bound = np.log1p(self._force_bound / model.tendon_stiffness) / (
-            model.tendon_gamma)
+        self._elongation_low, self._elongation_bound = plant.elongation_bounds(
+            self._force_bound)
 
     def set_names(self, joints: Sequence[str], motors: Sequence[str],
                   tendons: Sequence[str]) -> None:
@@ -151,7 +155,7 @@ class Simulator:
 
     def brake_gains(self, stiffness: float = 0.0, damping: float = 0.0) -> BrakeGains:
         """Brake gains for this plant (see :meth:`BrakeGains.for_model`)."""
-        return BrakeGains.for_model(self.plant.model, stiffness, damping)
+        return self.plant.brake_gains(stiffness, damping)
 
     # -- state -----------------------------------------------------------------------------
 
@@ -255,9 +259,10 @@ class Simulator:
         with np.errstate(invalid='ignore'):
             elongation = self.plant.elongation(x)
         if (np.isfinite(x).all() and (np.abs(x[self._speeds]) <= self._speed_bound).all()
-                and (elongation <= self._elongation_bound).all()):
+                and (elongation <= self._elongation_bound).all()
+                and (elongation >= self._elongation_low).all()):
             return
-        n, m = self.plant.n, self.plant.m
+        n = self.plant.n
         joints, motors, tendons = self._labels
         symbols = ([(f'q[{j}]', 'rad') for j in joints] + [(f'qd[{j}]', 'rad/s') for j in joints]
                    + [(f'theta[{j}]', 'rad') for j in motors]
@@ -277,10 +282,11 @@ class Simulator:
                                  f'is beyond {name} = {bound:g} rad/s', t, period, last,
                                  applied)
         with np.errstate(over='ignore'):
-            force = self.plant.model.spring.force(elongation)
-        for j in range(m):
-            if elongation[j] > self._elongation_bound[j]:
+            force = self.plant.spring_force(elongation)
+        for j in range(elongation.size):
+            if not self._elongation_low[j] <= elongation[j] <= self._elongation_bound[j]:
+                symbol, strain = self.plant.spring_symbols
                 raise PlantFault(
-                    f'tendon force f_t[{tendons[j]}]', float(force[j]), 'N m',
-                    f'(elongation {elongation[j]:.6g} rad) is beyond max_tendon_force = '
+                    f'{symbol}[{tendons[j]}]', float(force[j]), 'N m',
+                    f'({strain} {elongation[j]:.6g} rad) is beyond max_tendon_force = '
                     f'{self._force_bound[j]:g} N m', t, period, last, applied)

@@ -172,10 +172,14 @@ def test_the_antagonistic_robot_runs_exactly_as_its_table_ii_parameters(name):
     assert np.abs(a.state[:, 0]).max() > 0.01  # the link moved: the comparison means something
 
 
-def test_a_robot_that_is_no_antagonistic_joint_is_refused_by_paper_000s_laws():
-    with pytest.raises(ConfigError, match='exponential_tendon') as info:
-        load_scenario('antagonistic_ii', {'plant.robot': 'lwr_joint2', 'timeline': []})
-    assert info.value.key == 'plant.robot'
+@pytest.mark.parametrize('robot,law,text', [
+    ('lwr_joint2', 'ii', 'needs an antagonistic tendon joint'),
+    ('antagonistic_joint', 'fj_pd', 'needs a robot with linear elastic joints')])
+def test_a_law_is_refused_on_a_robot_it_was_not_made_for(robot, law, text):
+    with pytest.raises(ConfigError, match=text) as info:
+        load_scenario('antagonistic_ii', {'plant.robot': robot, 'timeline': [],
+                                          'controller.law': law, 'controller.gains': {}})
+    assert info.value.key == 'controller.law'
 
 
 def test_a_robot_file_with_non_physical_parameters_is_refused_naming_the_value(tmp_path):
