@@ -3,11 +3,14 @@
 Definitions (paper 000, Sec. V; windows from the scenario's ``analysis`` section, which the
 bag carries, or from the arguments):
 
-* tracking error: ``q - xi1*`` over ``[t_a, t_b)``, its maximum magnitude and RMS (rad);
-* deflection: mean of ``q - xi1*`` over the last ``settle_window`` seconds (rad); under a
-  torque step the I&I target gives ``tau_ext / Kp``;
-* tendon forces at ``force_sample_time`` (N m) and the smallest tendon force over ``t > 0``
-  (at t = 0 the pretension is zero by design);
+* tracking error: ``q - xi1*`` over ``[t_a, t_b)``, its maximum magnitude and RMS over every
+  joint (rad), and the maximum per joint;
+* deflection: mean of ``q - xi1*`` over the last ``settle_window`` seconds, per joint and for
+  the first joint (rad); under a torque step the I&I target gives ``tau_ext / Kp``;
+* spring (tendon or joint) forces, ``effort`` of ``spring/torques``:
+  at ``force_sample_time`` (N m) and the smallest over ``t > 0`` (at t = 0 the pretension
+  is zero by design);
+* max of the storage function V (J) of paper 003's laws, from the diagnostics;
 * max |delta| (eq. 41) and max |z1| (rad) over the run, from the law's diagnostics;
 * wall time and real-time factor of the control loop, when the bag records them.
 """
@@ -58,6 +61,10 @@ class RunMetrics:
     real_time_factor: float
     samples: int
     fault: str
+    joint_names: tuple[str, ...] = ()
+    max_tracking_error_per_joint: tuple[float, ...] = ()  # rad, in joint_names order
+    deflection_per_joint: tuple[float, ...] = ()          # rad
+    max_storage: float = math.nan                          # J, max of diagnostic V
 
 
 def windows_from_bag(bag: BagData, fallback: Windows | None = None) -> Windows:
@@ -72,8 +79,8 @@ def windows_from_bag(bag: BagData, fallback: Windows | None = None) -> Windows:
     return fallback or Windows()
 
 
-def _diag_max(names: list[str], values: FloatArray, prefix: str) -> float:
-    cols = [i for i, n in enumerate(names) if n.startswith(prefix)]
+def _diag_max(names: list[str], values: FloatArray, prefix: str, exact: bool = False) -> float:
+    cols = [i for i, n in enumerate(names) if (n == prefix if exact else n.startswith(prefix))]
     if not cols or values.size == 0:
         return math.nan
     picked = values[:, cols]
@@ -92,12 +99,15 @@ def compute_metrics(bag: BagData, windows: Windows | None = None) -> RunMetrics:
         diag = diag.before(windows.end)
     # Align reference and state on the stamps both carry (same control instants).
     common, i_link, i_ref = align(link, ref)
-    error = link.position[i_link, 0] - ref.position[i_ref, 0]
+    errors = link.position[i_link] - ref.position[i_ref]         # (K, n)
+    error = errors[:, 0]
     t = common
     start, end = windows.tracking
-    track = error[(t >= start) & (t < end)]
+    in_track = (t >= start) & (t < end)
+    track, tracks = error[in_track], errors[in_track]
     end = windows.end if windows.end is not None else (t[-1] if t.size else 0.0)
-    settle = error[t >= end - windows.settle - 1e-12]
+    in_settle = t >= end - windows.settle - 1e-12
+    settle, settles = error[in_settle], errors[in_settle]
     forces = springs.effort
     positive_t = springs.t > 0.0
     k = springs.at(windows.force_sample_time)
@@ -106,8 +116,8 @@ def compute_metrics(bag: BagData, windows: Windows | None = None) -> RunMetrics:
         label=bag.label,
         law=bag.custom.get('hvsa.law', '?'),
         source=bag.custom.get('hvsa.source', '?'),
-        max_tracking_error=float(np.max(np.abs(track))) if track.size else nan,
-        rms_tracking_error=float(np.sqrt(np.mean(track ** 2))) if track.size else nan,
+        max_tracking_error=float(np.max(np.abs(tracks))) if track.size else nan,
+        rms_tracking_error=float(np.sqrt(np.mean(tracks ** 2))) if track.size else nan,
         deflection=float(np.mean(settle)) if settle.size else nan,
         tendon_force_at_sample=tuple(float(f) for f in forces[k]),
         force_sample_time=float(springs.t[k]),
@@ -117,7 +127,13 @@ def compute_metrics(bag: BagData, windows: Windows | None = None) -> RunMetrics:
         wall_time=float(bag.custom.get('hvsa.wall_time', 'nan')),
         real_time_factor=float(bag.custom.get('hvsa.real_time_factor', 'nan')),
         samples=int(t.size),
-        fault=bag.custom.get('hvsa.fault', ''))
+        fault=bag.custom.get('hvsa.fault', ''),
+        joint_names=tuple(link.names),
+        max_tracking_error_per_joint=tuple(float(v) for v in np.max(np.abs(tracks), axis=0))
+        if track.size else (),
+        deflection_per_joint=tuple(float(v) for v in np.mean(settles, axis=0))
+        if settle.size else (),
+        max_storage=_diag_max(diag.names, diag.position, 'V', exact=True) if diag else nan)
 
 
 def _fmt(value: float, spec: str = '.3e') -> str:

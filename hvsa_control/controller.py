@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from hvsa_control.elastic import ControllerModel
+from hvsa_control.elastic import ControllerModel, ElasticJointModel
 from hvsa_control.errors import InputError
 from hvsa_control.laws.base import Command, Law, MeasuredState
 from hvsa_control.limits import decaying_hold, InputLimits, OutputLimiter, OutputLimits
@@ -123,7 +123,16 @@ class Controller:
     def plan_pretension(self, base: ReferenceGenerator, now: float, value: Sequence[float],
                         ramp: float | None = None,
                         prune_before: float | None = None) -> ReferenceGenerator:
-        """``base`` with the pretension ramped to ``value`` (N m) from ``now`` (s)."""
+        """``base`` with the pretension ramped to ``value`` (N m) from ``now`` (s).
+
+        Raises:
+            InputError: the robot has no adjustable stiffness (linear elastic joints), or the
+                value breaks a bound; ``base`` is unchanged.
+        """
+        if isinstance(self.model, ElasticJointModel):
+            raise InputError(f'pretension {list(value)!r:.80} refused: robot '
+                             f'{self.model.robot.name!r} has linear elastic joints of fixed '
+                             'stiffness K and no pretension to set')
         self.limits.check_pretension(self.model, value)
         new = base.copy(prune_before)
         new.set_pretension(now, self.pretension_ramp if ramp is None else ramp, value)

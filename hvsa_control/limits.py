@@ -28,6 +28,13 @@ and its rate by du_max, a full-scale swing in one second. With the paper's joint
 / rad, R = 100) that is f_max = 49500 N m, u_max = 99000 N m and du_max = 99000 N m/s: far
 above the study (|u| < 14 N m; the I&I law steps by 2.5 N m within one 0.1 ms period at the
 external-torque step, 24750 N m/s, which a libfranka-like 1000 N m/s limit would change).
+
+Linear elastic joints (paper 003, :class:`hvsa_control.elastic.ElasticJointModel`) have no
+stiffness range: f_max is the torque a joint may transmit, the effort limit tau_max of its URDF
+joint, u_max = 2 tau_max, and the full-scale swing takes ELASTIC_TORQUE_RISE_TIME = 10 ms (a
+motor PD on LWR joint 2 needs its torque to follow the joint's 9 Hz oscillation; one second
+for 352 N m makes the loop unstable). There is no pretension, and an external-torque estimate
+is bounded by tau_max itself.
 """
 
 from __future__ import annotations
@@ -38,7 +45,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hvsa_control.elastic import ControllerModel
+from hvsa_control.elastic import ControllerModel, ElasticJointModel
 from hvsa_control.errors import ConfigError, InputError
 
 FloatArray = np.ndarray
@@ -49,6 +56,8 @@ STIFFNESS_RANGE = 100.0
 TORQUE_FACTOR = 2.0
 #: du_max = u_max / TORQUE_RISE_TIME.
 TORQUE_RISE_TIME = 1.0  # s
+#: du_max = u_max / ELASTIC_TORQUE_RISE_TIME for linear elastic joints.
+ELASTIC_TORQUE_RISE_TIME = 0.01  # s
 
 
 def _positive(name: str, value: float, allow_zero: bool = False) -> None:
@@ -74,6 +83,7 @@ class InputLimits:
     setpoint_burst: int = 20              # messages per setpoint topic at once
     setpoint_lead: float = 0.05           # s, a setpoint sent while running starts this late
     state_stamp_window: float = 1.0       # s, a state stamp lies within the clock +- this
+    torque_rise_time: float = TORQUE_RISE_TIME  # s, du_max = u_max / this
 
     def __post_init__(self) -> None:
         forces = tuple(float(f) for f in self.max_tendon_force)
@@ -85,7 +95,7 @@ class InputLimits:
             raise ConfigError('stiffness_range', f'must be finite and > 1, got '
                               f'{self.stiffness_range}')
         for name in ('stamp_window', 'max_trajectory_duration', 'setpoint_rate',
-                     'state_stamp_window'):
+                     'state_stamp_window', 'torque_rise_time'):
             _positive(name, getattr(self, name))
         _positive('setpoint_lead', self.setpoint_lead, allow_zero=True)
         for name in ('max_trajectory_points', 'setpoint_burst'):
@@ -98,7 +108,9 @@ class InputLimits:
         """Limits derived from the model: f_max = (R - 1) k_t per tendon."""
         _positive('stiffness_range', stiffness_range)
         forces = tuple(float(f) for f in model.force_bound(stiffness_range))
-        return replace(cls(forces, stiffness_range), **overrides)
+        rise = (ELASTIC_TORQUE_RISE_TIME if isinstance(model, ElasticJointModel)
+                else TORQUE_RISE_TIME)
+        return replace(cls(forces, stiffness_range, torque_rise_time=rise), **overrides)
 
     @property
     def force_bound(self) -> FloatArray:
@@ -180,12 +192,12 @@ class OutputLimits:
     @classmethod
     def from_inputs(cls, inputs: InputLimits, torque_max: float | None = None,
                     torque_rate_max: float | None = None) -> OutputLimits:
-        """u_max = 2 f_max and du_max = u_max / 1 s per motor; a scalar override applies to
-        every motor."""
+        """u_max = 2 f_max and du_max = u_max / torque_rise_time per motor; a scalar override
+        applies to every motor."""
         u_max = TORQUE_FACTOR * inputs.force_bound
         if torque_max is not None:
             u_max = np.full(u_max.size, float(torque_max))
-        rate = u_max / TORQUE_RISE_TIME
+        rate = u_max / inputs.torque_rise_time
         if torque_rate_max is not None:
             rate = np.full(u_max.size, float(torque_rate_max))
         return cls(tuple(u_max.tolist()), tuple(rate.tolist()))

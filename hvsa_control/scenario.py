@@ -402,6 +402,14 @@ class Scenario:
             if exc.key.startswith('gains.'):  # the law names its gains; say where they are
                 raise ConfigError(f'controller.{exc.key}', exc.problem) from None
             raise
+        except (TypeError, ValueError, OverflowError) as exc:
+            # Gains typed Any (one per joint, a mapping by joint name or a matrix) that are
+            # none of those reach numpy before the law can name them.
+            raise ConfigError('controller.gains', f'{dict(self.controller.gains)!r:.200} do not '
+                              f'fit law {entry.name!r} on {self.plant.n_joints} joint(s) '
+                              f'{list(self.plant.joint_names)!r:.120}: {exc}; give each gain '
+                              'as a number, one number per joint, a mapping from joint name '
+                              'to number, or (matrix gains) n x n numbers') from None
 
     @property
     def dt_ns(self) -> int:

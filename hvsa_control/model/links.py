@@ -334,15 +334,38 @@ def links_from_example_robot_data(name: str, locked_joints: Sequence[str] = (),
                                   locked_positions: Mapping[str, float] | None = None,
                                   gravity: Sequence[float] | None = None) -> LinkModel:
     """Link model of a robot of the ``example_robot_data`` package, e.g. ``panda``."""
-    import example_robot_data  # deferred: loading its robot list reads files
+    model = _example_robot_data_urdf_model(name)
+    if model is None:
+        import example_robot_data  # deferred: loading its robot list reads files
 
+        try:
+            model = example_robot_data.load(name).model
+        except Exception as exc:  # noqa: BLE001  (it raises ValueError for unknown names)
+            raise UrdfLoadError('example_robot_data', f'robot {name!r} does not load: {exc}'
+                                ) from None
+    return _finish(model, f'example_robot_data:{name}', locked_joints, locked_positions,
+                   gravity)
+
+
+def _example_robot_data_urdf_model(name: str) -> pinocchio.Model | None:
+    """The kinematic model of a fixed-base example_robot_data robot, from its URDF alone.
+
+    ``example_robot_data.load`` also builds the visual and collision geometry (half a second
+    for the Panda's meshes), which the dynamics never use. None where the robot is not a plain
+    fixed-base URDF (the full loader is used then).
+    """
     try:
-        wrapper = example_robot_data.load(name)
-    except Exception as exc:  # noqa: BLE001  (it raises ValueError for unknown names)
-        raise UrdfLoadError('example_robot_data', f'robot {name!r} does not load: {exc}'
-                            ) from None
-    return _finish(wrapper.model, f'example_robot_data:{name}', locked_joints,
-                   locked_positions, gravity)
+        from example_robot_data import robots_loader
+        loader = robots_loader.ROBOTS[name]
+        if getattr(loader, 'free_flyer', True) or not getattr(loader, 'urdf_filename', ''):
+            return None
+        folder = Path(robots_loader.getModelPath(loader.path)) / loader.path
+        path = folder / loader.urdf_subpath / loader.urdf_filename
+    except Exception:  # noqa: BLE001  (unknown name or another loader layout)
+        return None
+    if not path.is_file():
+        return None
+    return pinocchio.buildModelFromUrdf(str(path))
 
 
 def links_from_pinocchio(model: pinocchio.Model, source: str = 'pinocchio') -> LinkModel:
