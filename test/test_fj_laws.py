@@ -81,11 +81,15 @@ def panda() -> FlexibleJointRobot:
 # -- registration, shapes, names -------------------------------------------------------------
 
 
-def test_laws_register_themselves_with_their_gains() -> None:
-    assert law_entry('fj_pd').factory is MotorPDGravity
-    assert law_entry('fj_state_feedback').factory is StateFeedback
-    assert law_entry('fj_tracking').factory is TrackingFeedForward
-    assert law_entry('fj_impedance').factory is JointImpedance
+def test_laws_register_themselves_with_their_gains(panda: FlexibleJointRobot) -> None:
+    from hvsa_control.elastic import ElasticJointModel
+    for name, cls in (('fj_pd', MotorPDGravity), ('fj_state_feedback', StateFeedback),
+                      ('fj_tracking', TrackingFeedForward), ('fj_impedance', JointImpedance)):
+        entry = law_entry(name)
+        # Built on the robot, or on the controller-side model that wraps it.
+        for model in (panda, ElasticJointModel(panda)):
+            law = entry.factory(model, entry.gains_type())
+            assert type(law) is cls and law.robot is panda
     assert law_entry('fj_impedance').gains_type is JointImpedanceGains
 
 

@@ -114,7 +114,14 @@ def register_law(name: str, gains_type: type, summary: str) -> Callable[[type], 
     def decorate(cls: type) -> type:
         if name in _REGISTRY:
             raise ValueError(f'law {name!r} is registered twice')
-        _REGISTRY[name] = LawEntry(name, gains_type, cls, summary)
+
+        def on_robot(model: Any, gains: Any) -> Law:
+            return cls(getattr(model, 'robot', model), gains)
+
+        # Gains that declare their shapes from a robot: the law takes the robot, also when
+        # handed the controller-side model that wraps it (hvsa_control.elastic).
+        robot_law = callable(getattr(gains_type, 'shapes', None))
+        _REGISTRY[name] = LawEntry(name, gains_type, on_robot if robot_law else cls, summary)
         setattr(cls, 'name', name)  # noqa: B010  (the class attribute the Law protocol reads)
         return cls
 
