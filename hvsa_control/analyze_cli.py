@@ -1,5 +1,8 @@
 """``hvsa_analyze``: a side-by-side metrics table and overlaid figures from rosbag2 bags.
 
+A bag that lacks messages (the recorder missed some, or it was killed and a segment is lost)
+is still analysed, with a warning per problem on stderr; ``--complete`` refuses it (exit 2).
+
 Exit codes: 0 done, 2 refused input (an argument, a bag that cannot be read, an output that
 cannot be written); nothing is written then.
 """
@@ -12,12 +15,13 @@ import os
 from pathlib import Path
 import sys
 from typing import Sequence
+import warnings
 
 import yaml
 
 from hvsa_control.analysis import compute_metrics, markdown_table, text_table, Windows
 from hvsa_control.analysis import windows_from_bag
-from hvsa_control.bagio import BagData, read_bag
+from hvsa_control.bagio import BagData, IncompleteBagWarning, read_bag
 from hvsa_control.errors import ConfigError, HvsaError
 
 PROG = 'hvsa_analyze'
@@ -33,6 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='s; default: the scenario stored in the bag, else 2 4')
     parser.add_argument('--settle-window', help='s; default 0.5')
     parser.add_argument('--force-time', help='s; default 1.9')
+    parser.add_argument('--complete', action='store_true',
+                        help='refuse a bag that lacks messages (exit 2) instead of warning')
     return parser
 
 
@@ -69,9 +75,9 @@ def _output(argument: str, name: str | None, figure: bool = False) -> Path | Non
     return path
 
 
-def _read(name: str) -> BagData:
+def _read(name: str, complete: bool) -> BagData:
     try:
-        return read_bag(Path(name))
+        return read_bag(Path(name), complete=complete)
     except HvsaError:
         raise
     except (OSError, ValueError, yaml.YAMLError) as exc:
@@ -97,7 +103,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         force = None if args.force_time is None else _seconds('--force-time', args.force_time)
         figure = _output('--figure', args.figure, figure=True)
         markdown = _output('--markdown', args.markdown)
-        bags = [_read(p) for p in args.bags]
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', IncompleteBagWarning)  # reported below
+            bags = [_read(p, args.complete) for p in args.bags]
+        for bag in bags:
+            for problem in bag.health.problems:
+                print(f'{PROG}: warning: {bag.path}: {problem}', file=sys.stderr)
         try:
             base = windows_from_bag(bags[0])
         except (ValueError, KeyError, TypeError) as exc:

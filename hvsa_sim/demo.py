@@ -2,9 +2,11 @@
 
 For each law (I&I, motor PD) it starts ``hvsa_recorder``, ``hvsa_controller``, ``hvsa_sim``
 (lockstep) and ``hvsa_cmd play`` as separate processes in namespace ``/hvsa``, waits for the
-simulation to finish and stops the recorder cleanly, so each law leaves one bag. It then runs
-the same scenarios offline and writes a report (markdown table, the paper's checks, whether the
-lockstep runs equal the offline ones, figures) into an output folder whose path it prints.
+simulation to finish and stops the recorder cleanly, so each law leaves one bag. The controller
+runs with ``confirm_delivery`` (like the lockstep simulator, it waits for its readers rather
+than let the recorder miss a sample). It then runs the same scenarios offline and writes a
+report (markdown table, the paper's checks, whether each bag is complete and the lockstep runs
+equal the offline ones, figures) into an output folder whose path it prints.
 Ctrl-C stops every process it started (the recorder first gets SIGINT, so its bag is kept).
 
 ``--offline`` runs the offline study of all five scenarios instead (``hvsa_study``).
@@ -23,12 +25,13 @@ import subprocess
 import sys
 import time
 from typing import Sequence
+import warnings
 
 import yaml
 
 from hvsa_control.analysis import compute_metrics, markdown_table, RunMetrics, text_table
 from hvsa_control.analysis import windows_from_bag
-from hvsa_control.bagio import read_bag
+from hvsa_control.bagio import BagData, IncompleteBagWarning, read_bag
 from hvsa_control.clock import nanoseconds
 from hvsa_control.errors import ConfigError, HvsaError
 from hvsa_control.yamlio import load_yaml_file
@@ -123,7 +126,9 @@ def run_graph(scenario_path: Path, name: str, out: Path, env: dict[str, str],
     try:
         graph.start('recorder', 'hvsa_control.recorder_node', *ns, *common,
                     '-p', f'output:={bag}', '-p', f'storage:={storage}', '-p', f'label:={name}')
-        graph.start('controller', 'hvsa_control.controller_node', *ns, *common)
+        # Lockstep: the controller too waits for its readers, so the recorder misses nothing.
+        graph.start('controller', 'hvsa_control.controller_node', *ns, *common,
+                    '-p', 'confirm_delivery:=true')
         # Lockstep starts once controller, recorder and player read the state topics; the
         # player subscribes only after it has delivered the events stamped for later.
         sim = graph.start('sim', 'hvsa_sim.sim_node', *ns, '-p', f'scenario:={scenario_path}',
@@ -183,6 +188,19 @@ def _scenario_file(name: str, out: Path, control_period: float | None) -> Path:
     return path
 
 
+def completeness(bags: dict[str, BagData]) -> list[study.Check]:
+    """Every recorded bag was closed and holds every message sent while it was recording."""
+    checks = []
+    for name, bag in bags.items():
+        problems = bag.health.problems
+        received = sum(d.received for d in bag.health.delivery.values())
+        checks.append(study.Check(
+            f'{name}: the recorder lost nothing (bag closed, no message missed on any topic)',
+            '; '.join(problems) if problems else f'{received} messages, none missed',
+            not problems and bool(bag.health.delivery)))
+    return checks
+
+
 def compare(ros: dict[str, RunMetrics], offline: dict[str, RunMetrics]) -> list[study.Check]:
     """Lockstep runs against the offline runner: every metric within 1e-9."""
     checks = []
@@ -199,7 +217,8 @@ class RunFailed(HvsaError):
     """A process of the graph failed after the demo had started."""
 
 
-def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float | None) -> int:
+def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float | None,
+             with_003: bool = True) -> int:
     if out.exists():
         raise HvsaError(f'output folder {out} exists already; choose a new one')
     for name in laws:
@@ -227,7 +246,9 @@ def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float
                   'hvsa_cmd play as processes', file=sys.stderr)
             try:
                 bag, walls[name] = run_graph(paths[name], name, out, env, clock, storage)
-                ros_bags[name] = read_bag(bag)
+                with warnings.catch_warnings():
+                    warnings.simplefilter('ignore', IncompleteBagWarning)  # a check below
+                    ros_bags[name] = read_bag(bag)
             except HvsaError as exc:
                 raise RunFailed(f'{name}: {exc}\n(process logs in {out / "logs" / name})'
                                 ) from None
@@ -252,7 +273,7 @@ def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float
         # The paper's figures hold at its 0.1 ms sample time; at another one they inform.
         paper = [study.Check(c.claim + f" [at {period:g} s, not the paper's 0.1 ms: for "
                              'information]', c.measured, True) for c in paper]
-    checks = paper + compare(ros, offline)
+    checks = paper + completeness(ros_bags) + compare(ros, offline)
     windows = windows_from_bag(ros_bags[laws[0]])
 
     from hvsa_control.plotting import plot_runs
@@ -265,6 +286,14 @@ def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float
               '## Checks', '']
     report += [f'- {"PASS" if c.passed else "FAIL"}: {c.claim}: {c.measured}' for c in checks]
     report += ['', '![runs](demo.png)', '']
+    if with_003:
+        print('paper 003 studies (offline, lwr_joint2 and panda_fj)', file=sys.stderr)
+        from hvsa_sim.study_003 import run_study_003
+        result = run_study_003(out / 'p003', log=lambda line: print(line, file=sys.stderr))
+        # The 003 report names its figures relative to its own folder.
+        section = result.report.read_text().replace('](p003_', '](p003/p003_')
+        report += [section, '']
+        checks = checks + list(result.checks)
     (out / 'report.md').write_text('\n'.join(report))
     print(text_table(list(ros.values()), windows))
     print()
@@ -302,6 +331,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         '0.1 ms (e.g. 0.001: ten times fewer round trips)')
     parser.add_argument('--offline', action='store_true',
                         help='run the offline study of all five scenarios instead')
+    parser.add_argument('--no-003', action='store_true',
+                        help='leave out the paper-003 studies (offline, about a minute)')
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: usage error (2) or --help (0)
@@ -315,7 +346,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, interrupted)
     try:
-        return run_demo(out, args.laws, args.storage, args.control_period)
+        return run_demo(out, args.laws, args.storage, args.control_period, not args.no_003)
     except RunFailed as exc:
         print(f'\nhvsa_demo: error: {exc}', file=sys.stderr)
         return 1

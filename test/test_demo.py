@@ -14,12 +14,13 @@ def test_demo_runs_the_graph_and_matches_the_offline_run(tmp_path):
     with claim_domain_id() as domain:
         proc = subprocess.run(
             [sys.executable, '-m', 'hvsa_sim.demo', '--out', str(out), '--laws',
-             'antagonistic_ii', '--control-period', '0.001'],
+             'antagonistic_ii', '--control-period', '0.001', '--no-003'],
             env=ros_env(domain, log_dir=tmp_path / 'ros_logs'), cwd=REPO,
             capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     report = (out / 'report.md').read_text()
     assert 'PASS: antagonistic_ii: the lockstep ROS run equals the offline run' in report
+    assert 'PASS: antagonistic_ii: the recorder lost nothing' in report
     assert (out / 'bags' / 'antagonistic_ii' / 'metadata.yaml').is_file()
     assert (out / 'offline' / 'antagonistic_ii' / 'metadata.yaml').is_file()
     assert (out / 'demo.png').stat().st_size > 10_000
