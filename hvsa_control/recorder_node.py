@@ -625,7 +625,7 @@ def scenario_custom_data(scenario: str, label: str = '') -> dict[str, str]:
         ConfigError: the scenario cannot be loaded.
     """
     from hvsa_control.errors import HvsaError
-    from hvsa_sim.scenario import load_scenario
+    from hvsa_control.scenario import load_scenario
 
     try:
         loaded = load_scenario(scenario)

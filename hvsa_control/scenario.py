@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping, TYPE_CHECKING
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -39,9 +39,6 @@ from hvsa_control.model.robot import FlexibleJointRobot, load_robot
 from hvsa_control.model.transmission import TendonTransmission
 from hvsa_control.reference import Waypoint
 from hvsa_control.yamlio import load_yaml_file
-
-if TYPE_CHECKING:
-    from hvsa_sim.simulator import Simulator
 
 #: Folder of the scenarios shipped with hvsa (source tree or installed share/hvsa/config).
 SCENARIO_SUFFIX = '.yaml'
@@ -446,11 +443,6 @@ class Scenario:
             except InputError as exc:
                 raise ConfigError(f'timeline[{i}]', str(exc)) from None
         return controller
-
-    def build_simulator(self, with_timeline: bool = True) -> 'Simulator':
-        """Deprecated: use :func:`hvsa_sim.build.build_simulator` (the simulator's half)."""
-        from hvsa_sim.build import build_simulator
-        return build_simulator(self, with_timeline)
 
     def to_mapping(self) -> dict[str, Any]:
         """A plain mapping that :func:`scenario_from_mapping` turns back into this scenario."""

@@ -34,10 +34,10 @@ from hvsa_control.analysis import windows_from_bag
 from hvsa_control.bagio import BagData, IncompleteBagWarning, read_bag
 from hvsa_control.clock import nanoseconds
 from hvsa_control.errors import ConfigError, HvsaError
+from hvsa_control.scenario import load_scenario, resolve_scenario_path
 from hvsa_control.yamlio import load_yaml_file
 from hvsa_sim import study
 from hvsa_sim.runner import simulate, write_bag
-from hvsa_sim.scenario import load_scenario, resolve_scenario_path
 
 NAMESPACE = '/hvsa'
 LAWS = ('antagonistic_ii', 'antagonistic_pd')

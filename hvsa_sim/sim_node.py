@@ -96,9 +96,10 @@ from hvsa_control.ros_io import CLOCK, declare, FAULTS, float_range, GatedPublis
 from hvsa_control.ros_io import joint_state, LATEST, NameOrder, POLL_PERIOD, run_node
 from hvsa_control.ros_io import set_fifo_priority
 from hvsa_control.ros_io import SETPOINT, stamp, stamp_ns, StopSignal, STREAM
+from hvsa_control.scenario import load_scenario, Scenario
+from hvsa_sim.build import build_simulator
 from hvsa_sim.plants import Brake
 from hvsa_sim.reflex import CommunicationReflex, ReflexConfig, ReflexTrip
-from hvsa_sim.scenario import load_scenario, Scenario
 from hvsa_sim.simulator import PlantFault, StateLimits
 
 MODES = ('lockstep', 'realtime')
@@ -187,7 +188,7 @@ class SimNode(Node):
                                         read_only=True)
         self.add_on_set_parameters_callback(self._on_set)
 
-        self.sim = sc.build_simulator(with_timeline=False)
+        self.sim = build_simulator(sc, with_timeline=False)
         self.sim.set_limits(self.limits)
         plant = sc.plant
         self.sim.set_names(plant.joint_names, plant.motor_names, plant.tendon_names)

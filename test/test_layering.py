@@ -8,8 +8,8 @@ import subprocess
 import sys
 
 REPO = Path(__file__).resolve().parent.parent
-#: Modules that still reach into hvsa_sim until their owners switch to hvsa_sim.build.
-PENDING = {'hvsa_control/recorder_node.py', 'hvsa_control/scenario.py'}
+#: Modules allowed to import hvsa_sim: none.
+PENDING: set[str] = set()
 
 
 def _imported_modules(path: Path) -> set[str]:

@@ -27,8 +27,8 @@ from hvsa_control.analysis import compute_metrics
 from hvsa_control.bagio import read_bag
 from hvsa_control.recording import closed_segments
 from hvsa_control.ros_io import GATED, STREAM
+from hvsa_control.scenario import load_scenario
 from hvsa_sim.runner import simulate, write_bag
-from hvsa_sim.scenario import load_scenario
 from ros_helpers import cpu_hogs, ros_process
 
 REPO = Path(__file__).resolve().parent.parent
