@@ -64,7 +64,7 @@ from hvsa_control.errors import HvsaError
 from hvsa_control.ros_io import joint_state, SETPOINT, stamp
 
 if TYPE_CHECKING:
-    from hvsa_sim.scenario import Scenario
+    from hvsa_control.scenario import Scenario
 
 PROG: Final = 'hvsa_cmd'
 #: Most ``--also-wait-for`` nodes.
@@ -234,7 +234,7 @@ def node_argument(argument: str, namespace: str, name: str) -> str:
 
 
 def _scenario(argument: str, name: str) -> Scenario:
-    from hvsa_sim.scenario import load_scenario
+    from hvsa_control.scenario import load_scenario
 
     try:
         return load_scenario(name)
@@ -262,10 +262,11 @@ def parse_request(argv: Sequence[str]) -> Request:
         scenario = _scenario('SCENARIO', args.play_scenario)
         if args.scenario is not None:
             nodes = _scenario('--scenario', args.scenario).plant
-            if (nodes.joint_names, nodes.coupling) != (scenario.plant.joint_names,
-                                                       scenario.plant.coupling):
-                raise BadArgument('--scenario', f'its joints {list(nodes.joint_names)} and '
-                                  f'coupling differ from those of SCENARIO '
+            same = ('robot', 'joint_names', 'motor_names', 'coupling')
+            if ([getattr(nodes, k) for k in same]
+                    != [getattr(scenario.plant, k) for k in same]):
+                raise BadArgument('--scenario', f'its robot, joints {list(nodes.joint_names)} '
+                                  f'or coupling differ from those of SCENARIO '
                                   f'{args.play_scenario!r}; the nodes must run a scenario '
                                   'with the same robot')
     else:

@@ -19,9 +19,9 @@ Example (``config/scenarios/antagonistic_ii.yaml``)::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping, TYPE_CHECKING
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -29,14 +29,16 @@ from hvsa_control.antagonistic import AntagonisticJointModel
 from hvsa_control.clock import nanoseconds, seconds, STAMP_MAX_S
 from hvsa_control.config import load_dataclass, Matrix
 from hvsa_control.controller import Controller
+from hvsa_control.elastic import ControllerModel, ElasticJointModel
 from hvsa_control.errors import ConfigError, HvsaError, InputError
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import gains_from_mapping, Law
+from hvsa_control.laws.fj_common import RobotGains
+from hvsa_control.model.errors import JointMismatchError
+from hvsa_control.model.robot import FlexibleJointRobot, load_robot
+from hvsa_control.model.transmission import TendonTransmission
 from hvsa_control.reference import Waypoint
 from hvsa_control.yamlio import load_yaml_file
-
-if TYPE_CHECKING:
-    from hvsa_sim.simulator import Simulator
 
 #: Folder of the scenarios shipped with hvsa (source tree or installed share/hvsa/config).
 SCENARIO_SUFFIX = '.yaml'
@@ -74,10 +76,24 @@ class InitialState:
     theta_d: tuple[float, ...] = ()  # rad/s
 
 
+#: Plant fields that a robot file sets; a scenario that names a robot leaves them out.
+ROBOT_PARAMETERS = ('link_inertia', 'motor_inertia', 'coupling', 'tendon_stiffness',
+                    'tendon_gamma', 'motor_friction')
+
+
 @dataclass(frozen=True)
 class PlantConfig:
-    """An antagonistic tendon joint (paper 000, Table II values are the defaults)."""
+    """The true plant: a robot (file or shipped name), or paper 000's antagonistic joint.
 
+    With ``robot`` set (``robot: antagonistic_joint``, ``robot: panda_fj`` or the path of a robot
+    file, see :mod:`hvsa_control.model.robot`), the link dynamics come from the robot's URDF
+    through Pinocchio and the transmission and motors from its file; the parameter fields
+    below must then be left out, and the names, if given, must be the robot's. Without it the
+    parameter fields describe an antagonistic tendon joint (paper 000, Table II values are the
+    defaults).
+    """
+
+    robot: str = ''                                                 # robot name or file
     type: str = 'antagonistic_joint'
     link_inertia: Matrix = ((1.0,),)                                # kg m^2, n x n
     motor_inertia: tuple[float, ...] = (0.5, 0.5)                   # kg m^2, per motor
@@ -89,29 +105,91 @@ class PlantConfig:
     motor_names: tuple[str, ...] = ('motor_1', 'motor_2')
     tendon_names: tuple[str, ...] = ('tendon_1', 'tendon_2')
     initial: InitialState = field(default_factory=InitialState)
+    #: The loaded robot (robot mode only); built once when the scenario is validated.
+    _robot: FlexibleJointRobot | None = field(default=None, init=False, repr=False,
+                                              compare=False)
 
     def __post_init__(self) -> None:
         if self.type != 'antagonistic_joint':
             raise ConfigError('type', f'unknown plant type {self.type!r}; allowed: '
                               'antagonistic_joint')
-        model = self.model()
-        n, m = model.n_joints, model.n_tendons
+        if self.robot:
+            self._adopt_robot()
+        n, m = self.n_joints, self.n_motors
         for key, names, size in (('joint_names', self.joint_names, n),
                                  ('motor_names', self.motor_names, m),
-                                 ('tendon_names', self.tendon_names, m)):
+                                 ('tendon_names', self.tendon_names, len(self.tendon_names)
+                                  if self.robot else m)):
             if len(names) != size or len(set(names)) != size or not all(names):
                 raise ConfigError(key, f'needs {size} distinct non-empty names, got '
                                   f'{list(names)}')
             if any(len(name) > MAX_NAME or not name.isprintable() for name in names):
                 raise ConfigError(key, f'names must be printable and at most {MAX_NAME} '
                                   f'characters, got {list(names)!r:.80}')
+        if not self.robot:
+            self.model()  # refuses non-physical parameters by name
         for key, size in (('q', n), ('qd', n), ('theta', m), ('theta_d', m)):
             value = getattr(self.initial, key)
             if value and len(value) != size:
                 raise ConfigError(f'initial.{key}', f'needs {size} values, got {len(value)}')
 
+    def _adopt_robot(self) -> None:
+        """Load the robot, refuse parameters it already sets, take its names."""
+        defaults = {f.name: f.default for f in fields(PlantConfig)}
+        for key in ROBOT_PARAMETERS:
+            if getattr(self, key) != defaults[key]:
+                raise ConfigError(key, f'is set by the robot file of robot {self.robot!r}; '
+                                  'leave it out of the scenario (or drop plant.robot)')
+        robot = load_robot(self.robot)
+        if len(robot.name) > MAX_NAME:
+            raise ConfigError('robot', f'robot name must be at most {MAX_NAME} characters')
+        tendons = (tuple(f'tendon_{i + 1}' for i in range(robot.m))
+                   if isinstance(robot.transmission, TendonTransmission)
+                   else tuple(f'spring_{j}' for j in robot.joint_names))
+        for key, theirs in (('joint_names', robot.joint_names),
+                            ('motor_names', robot.motor_names), ('tendon_names', tendons)):
+            given = getattr(self, key)
+            if given != defaults[key] and tuple(given) != tuple(theirs):
+                raise JointMismatchError(key, f'{list(given)} differ from the names of robot '
+                                         f'{self.robot!r}, {list(theirs)} (joints from its '
+                                         'URDF); give the same names in the same order, or '
+                                         'leave them out')
+            object.__setattr__(self, key, tuple(theirs))
+        object.__setattr__(self, '_robot', robot)
+
+    @property
+    def n_joints(self) -> int:
+        """n, link joints."""
+        return self._robot.n if self._robot is not None else len(self.coupling)
+
+    @property
+    def n_motors(self) -> int:
+        """m, motors."""
+        return self._robot.m if self._robot is not None else len(self.coupling[0])
+
+    @property
+    def n_pretension(self) -> int:
+        """Null-space directions of the tendon coupling (m - n); 0 without tendons."""
+        if self._robot is not None and not isinstance(self._robot.transmission,
+                                                      TendonTransmission):
+            return 0
+        return self.n_motors - self.n_joints
+
+    def robot_model(self) -> FlexibleJointRobot | None:
+        """The robot of ``plant.robot`` (None for a plant given by its parameters)."""
+        return self._robot
+
     def model(self) -> AntagonisticJointModel:
-        """The true plant parameters as a model."""
+        """The true plant parameters as an antagonistic-joint model (paper 000).
+
+        For a robot, M comes from its URDF through Pinocchio (see
+        :meth:`AntagonisticJointModel.from_robot`).
+
+        Raises:
+            ConfigError: the robot is not an antagonistic tendon joint.
+        """
+        if self._robot is not None:
+            return AntagonisticJointModel.from_robot(self._robot, 'plant.robot')
         return AntagonisticJointModel(
             link_inertia=np.array(self.link_inertia), motor_inertia=np.array(self.motor_inertia),
             coupling=np.array(self.coupling), tendon_stiffness=np.array(self.tendon_stiffness),
@@ -120,7 +198,7 @@ class PlantConfig:
 
     def initial_state(self) -> np.ndarray:
         """Stacked (q, qd, theta, theta_d), zeros where not given."""
-        n, m = len(self.coupling), len(self.coupling[0])
+        n, m = self.n_joints, self.n_motors
         parts = []
         for key, size in (('q', n), ('qd', n), ('theta', m), ('theta_d', m)):
             value = getattr(self.initial, key)
@@ -230,8 +308,7 @@ class Scenario:
             _multiple('record_period', self.record_period, self.control_period,
                       'control_period')
         _multiple('duration', self.duration, self.control_period, 'control_period')
-        model = self.plant.model()
-        n, p = model.n_joints, model.n_pretension
+        n, p = self.plant.n_joints, self.plant.n_pretension
         for i, event in enumerate(self.timeline):
             key = f'timeline[{i}]'
             if event.pretension is not None:
@@ -281,18 +358,55 @@ class Scenario:
             return 1
         return int(round(self.record_period / self.control_period))
 
-    def controller_model(self) -> AntagonisticJointModel:
+    def controller_model(self) -> ControllerModel:
+        """The controller's model: the plant's, scaled by ``controller.model_scale``.
+
+        A robot with linear elastic joints gives an :class:`ElasticJointModel` (no model_scale
+        for it yet); any other plant an :class:`AntagonisticJointModel`.
+        """
+        robot = self.plant.robot_model()
+        if robot is not None and robot.linear_elastic is not None:
+            if self.controller.model_scale:
+                raise ConfigError('controller.model_scale', f'is not supported for robot '
+                                  f'{self.plant.robot!r} (linear elastic joints); give the '
+                                  'controller its own robot file instead')
+            return ElasticJointModel(robot)
         return self.plant.model().scaled(**self.controller.model_scale)
 
     def build_law(self) -> Law:
+        """The law with its gains, built on the controller's model.
+
+        Laws whose gains declare their shapes from the robot (paper 003's) take the robot;
+        paper 000's laws take the antagonistic-joint model.
+
+        Raises:
+            ConfigError: naming the gain, or ``controller.law`` for a law the plant cannot run.
+        """
         entry = law_entry(self.controller.law)
         gains = gains_from_mapping(entry.gains_type, self.controller.gains, 'controller.gains')
+        robot_law = issubclass(entry.gains_type, RobotGains)
+        model = self.controller_model()
+        if robot_law != isinstance(model, ElasticJointModel):
+            need = ('a robot with linear elastic joints' if robot_law
+                    else 'an antagonistic tendon joint')
+            raise ConfigError('controller.law', f'law {entry.name!r} needs {need}; the plant '
+                              f'is {self.plant.robot or "a tendon joint"!r}')
         try:
-            return entry.factory(self.controller_model(), gains)
+            if isinstance(model, ElasticJointModel):
+                return entry.factory(model.robot, gains)
+            return entry.factory(model, gains)
         except ConfigError as exc:
             if exc.key.startswith('gains.'):  # the law names its gains; say where they are
                 raise ConfigError(f'controller.{exc.key}', exc.problem) from None
             raise
+        except (TypeError, ValueError, OverflowError) as exc:
+            # Gains typed Any (one per joint, a mapping by joint name or a matrix) that are
+            # none of those reach numpy before the law can name them.
+            raise ConfigError('controller.gains', f'{dict(self.controller.gains)!r:.200} do not '
+                              f'fit law {entry.name!r} on {self.plant.n_joints} joint(s) '
+                              f'{list(self.plant.joint_names)!r:.120}: {exc}; give each gain '
+                              'as a number, one number per joint, a mapping from joint name '
+                              'to number, or (matrix gains) n x n numbers') from None
 
     @property
     def dt_ns(self) -> int:
@@ -330,32 +444,21 @@ class Scenario:
                 raise ConfigError(f'timeline[{i}]', str(exc)) from None
         return controller
 
-    def build_simulator(self, with_timeline: bool = True) -> 'Simulator':
-        """The simulator side: true plant, initial state and the timeline's disturbances."""
-        from hvsa_sim.plants import AntagonisticJointPlant
-        from hvsa_sim.simulator import Simulator
-        sim = Simulator(AntagonisticJointPlant(self.plant.model()), self.plant.initial_state(),
-                        self.dt_ns, self.period_ns)
-        if with_timeline:
-            for event in sorted(self.timeline, key=lambda e: e.at):
-                if event.external_torque is not None:
-                    sim.set_external_torque(event_time(event.at),
-                                            event.external_torque.time_constant,
-                                            event.external_torque.value)
-        return sim
-
     def to_mapping(self) -> dict[str, Any]:
         """A plain mapping that :func:`scenario_from_mapping` turns back into this scenario."""
-        import dataclasses
+        return _plain(self)
 
-        def strip(value: Any) -> Any:
-            if isinstance(value, dict):
-                return {k: strip(v) for k, v in value.items() if v is not None}
-            if isinstance(value, (list, tuple)):
-                return [strip(v) for v in value]
-            return value
 
-        return strip(dataclasses.asdict(self))
+def _plain(value: Any) -> Any:
+    """A dataclass as nested dicts and lists of its init fields (None values left out)."""
+    if hasattr(value, '__dataclass_fields__'):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)
+                if f.init and getattr(value, f.name) is not None}
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
 
 
 def event_time(at: float) -> float:
