@@ -79,7 +79,10 @@ def _nodes(context: LaunchContext) -> list[Node]:
         sim['min_subscribers'] = int(_number('min_subscribers', arg['min_subscribers']))
     else:
         sim['min_subscribers'] = 1 + record + (arg['mode'] == 'lockstep')
-    controller = {'scenario': arg['scenario'], 'use_sim_time': True}
+    # A recorded lockstep run loses nothing: the controller waits for the recorder's
+    # acknowledgements too (in realtime a wait would delay commands).
+    controller = {'scenario': arg['scenario'], 'use_sim_time': True,
+                  'confirm_delivery': record and arg['mode'] == 'lockstep'}
     if arg['publish_period']:
         controller['diagnostics_period'] = sim['publish_period']
     namespace = arg['namespace']

@@ -99,7 +99,8 @@ def test_lockstep_run_equals_the_offline_run(ros_context, tmp_path, law):
                      '-p', f'scenario:={path}', env=env,
                      log_path=tmp_path / 'recorder.log') as recorder, \
             ros_process('hvsa_control.controller_node', '--ros-args', *ns,
-                        '-p', f'scenario:={path}', '-p', 'use_sim_time:=true', env=env,
+                        '-p', f'scenario:={path}', '-p', 'use_sim_time:=true',
+                        '-p', 'confirm_delivery:=true', env=env,
                         log_path=tmp_path / 'controller.log') as controller, \
             ros_process('hvsa_sim.sim_node', '--ros-args', *ns, '-p', f'scenario:={path}',
                         '-p', 'mode:=lockstep', '-p', 'min_subscribers:=3', env=env,
