@@ -182,6 +182,12 @@ class ControllerNode(Node):
         name = self._declare('scenario', 'antagonistic_ii',
                              'shipped scenario name or path of a scenario file', read_only=True)
         base = _load(name)
+        period = self._declare(
+            'control_period', float(base.control_period), 's; period of the states (set it '
+            "to the simulator's): stale-state detection and the rate limit use it; overrides "
+            'the scenario', read_only=True, limits=float_range(1e-9, 1e6))
+        if period != base.control_period:
+            base = _load(name, {'control_period': period})
         law_name = self._declare('law', base.controller.law, 'registered law to run',
                                  read_only=True)
         self.entry = _entry(law_name)
@@ -765,9 +771,9 @@ def _values(data: Any, what: str, size: int) -> list[float]:
     return [float(v) for v in data]
 
 
-def _load(name: str) -> Any:
+def _load(name: str, overrides: dict[str, Any] | None = None) -> Any:
     from hvsa_control.scenario import load_scenario
-    return load_scenario(name)
+    return load_scenario(name, overrides)
 
 
 def _entry(name: str) -> Any:

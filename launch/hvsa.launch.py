@@ -83,6 +83,8 @@ def _nodes(context: LaunchContext) -> list[Node]:
     # acknowledgements too (in realtime a wait would delay commands).
     controller = {'scenario': arg['scenario'], 'use_sim_time': True,
                   'confirm_delivery': record and arg['mode'] == 'lockstep'}
+    if arg['control_period']:
+        controller['control_period'] = sim['control_period']
     if arg['publish_period']:
         controller['diagnostics_period'] = sim['publish_period']
     namespace = arg['namespace']

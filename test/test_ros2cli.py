@@ -100,6 +100,22 @@ def _assert_clean(log: Path, nodes: list[str]) -> None:
             f'{node} did not finish cleanly:\n{text[-4000:]}')
 
 
+def _nodes_listed(env: dict[str, str], cwd: Path, nodes: tuple[str, ...]) -> bool:
+    result = subprocess.run(['ros2', 'node', 'list'], env=env, cwd=cwd, capture_output=True,
+                            text=True, timeout=60)
+    return set(nodes) <= set(result.stdout.split())
+
+
+@contextmanager
+def ros2_daemon_stopped(env: dict[str, str], cwd: Path) -> Iterator[None]:
+    """Stop the ros2 daemon that the ``ros2`` lines start on this domain, whatever happens."""
+    try:
+        yield
+    finally:
+        subprocess.run(['ros2', 'daemon', 'stop'], env=env, cwd=cwd, capture_output=True,
+                       timeout=60)
+
+
 def test_readme_ros2_lines(tmp_path: Path) -> None:
     (graph,) = readme_block('graph')
     setpoints = readme_block('setpoints')
@@ -107,9 +123,14 @@ def test_readme_ros2_lines(tmp_path: Path) -> None:
     with claim_domain_id() as domain_id:
         env = _env(tmp_path, domain_id)
         log = tmp_path / 'launch.log'
-        with launched(graph, env, log, tmp_path) as proc:
+        with ros2_daemon_stopped(env, tmp_path), launched(graph, env, log, tmp_path) as proc:
             _wait_for(log, r'realtime: \d+ state reader\(s\) and a command writer matched', proc,
                       60.0)
+            # As a user would: wait until the graph shows both nodes (this also starts the
+            # ros2 daemon, which the lines below use, and lets it discover them).
+            both = ('/hvsa/hvsa_controller', '/hvsa/hvsa_sim')
+            wait_until(lambda: _nodes_listed(env, tmp_path, both), timeout=60, interval=0.5,
+                       what='ros2 node list to show both nodes')
             for line in setpoints:
                 result = subprocess.run(shlex.split(line), env=env, cwd=tmp_path,
                                         capture_output=True, text=True, timeout=120)
