@@ -134,6 +134,14 @@ def test_readme_ros2_lines(tmp_path: Path) -> None:
             for line in setpoints:
                 result = subprocess.run(shlex.split(line), env=env, cwd=tmp_path,
                                         capture_output=True, text=True, timeout=120)
+                for _ in range(2):
+                    # On a loaded machine ros2 param may not find the node's parameter service
+                    # in its own short wait; a user would run the line again.
+                    if result.returncode == 0 or not line.startswith('ros2 param '):
+                        break
+                    time.sleep(1.0)
+                    result = subprocess.run(shlex.split(line), env=env, cwd=tmp_path,
+                                            capture_output=True, text=True, timeout=120)
                 assert result.returncode == 0, (
                     f'{line}\nexit {result.returncode}\n{result.stdout}\n{result.stderr}\n'
                     f'{log.read_text()[-3000:]}')
