@@ -91,6 +91,7 @@ from std_srvs.srv import Trigger
 from hvsa_control import topics
 from hvsa_control.clock import nanoseconds, seconds
 from hvsa_control.errors import HvsaError, InputError
+from hvsa_control.limits import InputLimits, RateGate
 from hvsa_control.ratelimit import RateLimitedLog
 from hvsa_control.ros_io import CLOCK, declare, FAULTS, float_range, GatedPublisher, int_range
 from hvsa_control.ros_io import joint_state, LATEST, NameOrder, POLL_PERIOD, run_node
@@ -218,6 +219,10 @@ class SimNode(Node):
         log = self.get_logger()
         self.stale_log = RateLimitedLog(log.warning, 1.0)
         self.refusal_log = RateLimitedLog(log.warning, 1.0)
+        # External-torque steps pile up in the plant's input channel: a flood is dropped here
+        # (the controller's setpoint rate and burst) instead of slowing every step down.
+        defaults = InputLimits(max_tendon_force=(1.0,))
+        self.torque_gate = RateGate(defaults.setpoint_rate, defaults.setpoint_burst)
 
         # Lockstep: no state sample may leave a writer's history before every reader has it.
         gated = self.mode == 'lockstep'
@@ -285,6 +290,12 @@ class SimNode(Node):
     # -- inputs --------------------------------------------------------------------------
 
     def _on_torque(self, msg: JointState) -> None:
+        if not self.torque_gate.admit(time.monotonic()):
+            self.rejected += 1
+            self.refusal_log(f'external_torque dropped ({self.torque_gate.dropped} so far): more '
+                             f'than {self.torque_gate.rate:g} per s (burst '
+                             f'{self.torque_gate.burst:g})')
+            return
         try:
             values = self.joint_order.field(msg.effort, self.joint_order.index(msg.name),
                                             'external torque effort')

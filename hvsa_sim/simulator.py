@@ -36,6 +36,11 @@ Plant = AntagonisticJointPlant | ElasticJointPlant
 __all__ = ['Plant', 'PlantFault', 'Simulator', 'StateLimits', 'TENDON_FORCE_FACTOR']
 
 
+#: Latest start of an external-torque step after the simulated time, s (a stamp window, as
+#: the controller's limits.stamp_window).
+EXTERNAL_TORQUE_LEAD_MAX = 600.0
+
+
 @dataclass(frozen=True)
 class StateLimits:
     """Bounds beyond which the simulated state is not physical.
@@ -195,8 +200,26 @@ class Simulator:
                              f'{arr.tolist()}')
         if not time_constant >= 0.0:
             raise InputError(f'time constant must be >= 0 s, got {time_constant}')
+        bound = self.external_torque_bound()
+        if np.any(np.abs(arr) > bound):
+            raise InputError(f'external torque {arr.tolist()} N m is beyond what the '
+                             f'transmission can carry at its force bound, {bound.tolist()} N m '
+                             'per joint (max_tendon_force)')
+        if start - self.now > EXTERNAL_TORQUE_LEAD_MAX:
+            raise InputError(f'external torque stamped t = {start:.9g} s is more than '
+                             f'{EXTERNAL_TORQUE_LEAD_MAX:g} s after the simulated time '
+                             f't = {self.now:.9g} s; stamp it in simulated time (0: now)')
         self.external_torque.add_step_to(max(start, self.now), time_constant, arr)
         self._tau_cache.clear()
+
+    def external_torque_bound(self) -> FloatArray:
+        """|tau_ext| per joint (N m) the springs carry at their force bound: sum_j |P_ij| f_j
+        for tendons (coupling P), the joint's own bound for elastic joints."""
+        force = self.limits.tendon_force_bound(self.plant)
+        coupling = getattr(self.plant, '_p', None)
+        if coupling is None:
+            return np.asarray(force, dtype=float)
+        return np.abs(np.asarray(coupling, dtype=float)) @ np.asarray(force, dtype=float)
 
     # -- stepping --------------------------------------------------------------------------
 

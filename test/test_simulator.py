@@ -227,3 +227,22 @@ def test_a_burst_gives_one_line_now_and_one_with_its_count():
     log('fault 1000')  # a new burst after a quiet spell: emitted at once, nothing pending
     log.flush()
     assert lines[2] == 'fault 1000' and len(lines) == 3 and log.total == 1001
+
+
+def test_external_torque_beyond_what_the_tendons_carry_or_far_ahead_is_refused():
+    """The bound is sum_j |P_ij| f_max,j: the torque the tendons hold at their force bound."""
+    from hvsa_control.errors import InputError
+    from hvsa_control.scenario import load_scenario
+    from hvsa_sim.build import build_simulator
+
+    sim = build_simulator(load_scenario('antagonistic_ii'))
+    k_t = np.asarray(load_scenario('antagonistic_ii').plant.model().tendon_stiffness)
+    bound = np.abs(np.array([[1.0, -1.0]])) @ (TENDON_FORCE_FACTOR * k_t)
+    np.testing.assert_allclose(sim.external_torque_bound(), bound)
+    before = len(sim.external_torque.segments)
+    for value, start in (([1e300], 0.0), ([bound[0] * 1.001], 0.0), ([1.0], 2.0 ** 31)):
+        with pytest.raises(InputError, match='external torque'):
+            sim.set_external_torque(start, 0.01, value)
+    assert len(sim.external_torque.segments) == before  # nothing changed
+    sim.set_external_torque(0.0, 0.01, [0.999 * bound[0]])
+    assert len(sim.external_torque.segments) == before + 1
