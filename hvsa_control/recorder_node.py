@@ -94,7 +94,6 @@ import inspect
 import json
 from pathlib import Path
 import re
-import signal
 import sys
 import time
 from typing import Any, Final, Protocol
@@ -130,6 +129,7 @@ from hvsa_control.recording import RecordingError
 from hvsa_control.recording import SegmentedBagWriter
 from hvsa_control.recording import SequenceTracker
 from hvsa_control.recording import TopicDelivery
+from hvsa_control.ros_io import ignore_stop_signals
 from hvsa_control.ros_io import security_available
 from hvsa_control.ros_io import StopSignal
 
@@ -661,10 +661,7 @@ def main(args: list[str] | None = None) -> int:
                 executor.shutdown(timeout_sec=1.0)
             recorder.destroy_node()
         rclpy.try_shutdown()
-        # The bag is closed: a late signal (launch forwards Ctrl-C once more) must not kill the
-        # process with the default action while Python finalizes.
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, signal.SIG_IGN)
+        ignore_stop_signals()  # the bag is closed; a late Ctrl-C must not kill the exit
     return exit_code
 
 

@@ -269,6 +269,17 @@ class StopSignal:
             self.signal_name = signal.Signals(signum).name
 
 
+def ignore_stop_signals() -> None:
+    """Ignore SIGINT and SIGTERM from now on (a process about to exit).
+
+    A late signal (launch forwards Ctrl-C once more) must not kill the process with the default
+    action while Python finalizes, which puts back the default handlers it had replaced but
+    leaves ignored signals ignored.
+    """
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
+
+
 def _library_dirs(environ: Mapping[str, str]) -> list[Path]:
     dirs = [Path(sys.prefix) / 'lib']
     for prefix in environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
@@ -392,11 +403,7 @@ def run_node(prog: str, build: Callable[[], NodeT], args: list[str] | None = Non
                 executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
         rclpy.try_shutdown()
-        # The process is about to exit: a late signal (launch forwards Ctrl-C once more) must
-        # not kill it with the default action while Python finalizes, which puts back the
-        # default handlers it had replaced but leaves ignored signals ignored.
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, signal.SIG_IGN)
+        ignore_stop_signals()
     return code
 
 
