@@ -32,8 +32,7 @@ from hvsa_control.controller import Controller
 from hvsa_control.elastic import ControllerModel, ElasticJointModel
 from hvsa_control.errors import ConfigError, HvsaError, InputError
 from hvsa_control.laws import law_entry
-from hvsa_control.laws.base import gains_from_mapping, Law
-from hvsa_control.laws.fj_common import RobotGains
+from hvsa_control.laws.base import gains_from_mapping, Law, LawEntry
 from hvsa_control.model.errors import JointMismatchError
 from hvsa_control.model.robot import FlexibleJointRobot, load_robot
 from hvsa_control.model.transmission import TendonTransmission
@@ -374,39 +373,15 @@ class Scenario:
         return self.plant.model().scaled(**self.controller.model_scale)
 
     def build_law(self) -> Law:
-        """The law with its gains, built on the controller's model.
-
-        Laws whose gains declare their shapes from the robot (paper 003's) take the robot;
-        paper 000's laws take the antagonistic-joint model.
+        """The law with its gains, built on the controller's model (see :func:`make_law`).
 
         Raises:
             ConfigError: naming the gain, or ``controller.law`` for a law the plant cannot run.
         """
         entry = law_entry(self.controller.law)
         gains = gains_from_mapping(entry.gains_type, self.controller.gains, 'controller.gains')
-        robot_law = issubclass(entry.gains_type, RobotGains)
-        model = self.controller_model()
-        if robot_law != isinstance(model, ElasticJointModel):
-            need = ('a robot with linear elastic joints' if robot_law
-                    else 'an antagonistic tendon joint')
-            raise ConfigError('controller.law', f'law {entry.name!r} needs {need}; the plant '
-                              f'is {self.plant.robot or "a tendon joint"!r}')
-        try:
-            if isinstance(model, ElasticJointModel):
-                return entry.factory(model.robot, gains)
-            return entry.factory(model, gains)
-        except ConfigError as exc:
-            if exc.key.startswith('gains.'):  # the law names its gains; say where they are
-                raise ConfigError(f'controller.{exc.key}', exc.problem) from None
-            raise
-        except (TypeError, ValueError, OverflowError) as exc:
-            # Gains typed Any (one per joint, a mapping by joint name or a matrix) that are
-            # none of those reach numpy before the law can name them.
-            raise ConfigError('controller.gains', f'{dict(self.controller.gains)!r:.200} do not '
-                              f'fit law {entry.name!r} on {self.plant.n_joints} joint(s) '
-                              f'{list(self.plant.joint_names)!r:.120}: {exc}; give each gain '
-                              'as a number, one number per joint, a mapping from joint name '
-                              'to number, or (matrix gains) n x n numbers') from None
+        return make_law(entry, self.controller_model(), gains, self.plant.joint_names,
+                        'controller.')
 
     @property
     def dt_ns(self) -> int:
@@ -447,6 +422,43 @@ class Scenario:
     def to_mapping(self) -> dict[str, Any]:
         """A plain mapping that :func:`scenario_from_mapping` turns back into this scenario."""
         return _plain(self)
+
+
+def make_law(entry: LawEntry, model: ControllerModel, gains: Any,
+             joint_names: tuple[str, ...], prefix: str = '') -> Law:
+    """A registered law with its gains on the controller's model.
+
+    Laws registered with ``takes_robot`` (paper 003's) take the robot of an
+    :class:`ElasticJointModel`; paper 000's laws take the antagonistic-joint model.
+
+    Args:
+        prefix: put before the keys of errors (``controller.`` for a scenario file).
+
+    Raises:
+        ConfigError: naming ``<prefix>gains.<gain>``, or ``<prefix>law`` for a law the plant
+            cannot run.
+    """
+    elastic = isinstance(model, ElasticJointModel)
+    if entry.takes_robot != elastic:
+        need = ('a robot with linear elastic joints' if entry.takes_robot
+                else 'an antagonistic tendon joint')
+        have = ('linear elastic joints' if elastic else 'an antagonistic tendon joint')
+        raise ConfigError(f'{prefix}law', f'law {entry.name!r} needs {need}; the plant has '
+                          f'{have}')
+    try:
+        return entry.factory(model.robot if isinstance(model, ElasticJointModel) else model,
+                             gains)
+    except ConfigError as exc:
+        if exc.key.startswith('gains.'):  # the law names its gains; say where they are
+            raise ConfigError(f'{prefix}{exc.key}', exc.problem) from None
+        raise
+    except (TypeError, ValueError, OverflowError) as exc:
+        # Gains typed Any (one per joint, a mapping by joint name or a matrix) that are none
+        # of those reach numpy before the law can name them.
+        raise ConfigError(f'{prefix}gains', f'{gains!r:.200} do not fit law {entry.name!r} on '
+                          f'{len(joint_names)} joint(s) {list(joint_names)!r:.120}: {exc}; give '
+                          'each gain as a number, one number per joint, a mapping from joint '
+                          'name to number, or (matrix gains) n x n numbers') from None
 
 
 def _plain(value: Any) -> Any:

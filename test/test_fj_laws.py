@@ -94,22 +94,22 @@ def test_laws_register_themselves_with_their_gains(panda: FlexibleJointRobot) ->
 
 
 def test_gains_declare_their_shapes_from_the_robot(panda: FlexibleJointRobot) -> None:
-    assert MotorPDGravityGains.shapes(panda) == {'k_theta': (7, 7), 'd_theta': (7, 7)}
-    shapes = StateFeedbackGains.shapes(panda)
+    assert MotorPDGravityGains.shapes(panda.n) == {'k_theta': (7, 7), 'd_theta': (7, 7)}
+    shapes = StateFeedbackGains.shapes(panda.n)
     assert set(shapes) == {'k_p', 'k_d', 'k_t', 'k_s', 'b_theta', 'd_s', 'k_theta', 'd_theta'}
     assert set(shapes.values()) == {(7,)}
-    impedance = JointImpedanceGains.shapes(panda)
+    impedance = JointImpedanceGains.shapes(panda.n)
     assert impedance['k_q'] == (7, 7) and impedance['max_iterations'] == ()
     assert {s.name: s.unit for s in JointImpedanceGains.specs()}['k_q'] == 'N m/rad'
     # Flat values (ROS double arrays) come back in shape: 49 -> matrix, 7 -> diagonal, 1 -> all.
-    flat = JointImpedanceGains.from_flat(panda, {'k_q': list(np.eye(7).reshape(-1) * 500.0),
-                                                 'd_theta': [20.0] * 7, 'b_theta': [0.1]})
+    flat = JointImpedanceGains.from_flat({'k_q': list(np.eye(7).reshape(-1) * 500.0),
+                                          'd_theta': [20.0] * 7, 'b_theta': [0.1]}, panda.n)
     law = JointImpedance(panda, flat)
     np.testing.assert_array_equal(law.k_q, 500.0 * np.eye(7))
     np.testing.assert_array_equal(law.d_theta, 20.0 * np.eye(7))
     np.testing.assert_array_equal(law.loop.b_theta, np.full(7, 0.1))
     with pytest.raises(ConfigError, match='gains.k_z'):
-        JointImpedanceGains.from_flat(panda, {'k_z': [1.0]})
+        JointImpedanceGains.from_flat({'k_z': [1.0]}, panda.n)
 
 
 def test_gains_by_joint_name(panda: FlexibleJointRobot) -> None:

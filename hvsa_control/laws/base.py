@@ -13,6 +13,7 @@ import numpy as np
 
 from hvsa_control.config import load_dataclass
 from hvsa_control.errors import ConfigError, LawDomainError
+from hvsa_control.laws.gains import gain_specs, GainSpec
 from hvsa_control.trajectories import Reference
 
 FloatArray = np.ndarray
@@ -97,31 +98,53 @@ def gains_from_mapping(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
 
 @dataclass(frozen=True)
 class LawEntry:
-    """How to build one registered law."""
+    """How to build one registered law.
+
+    Attributes:
+        name: the name scenarios and the node select it by.
+        gains_type: its gains dataclass; every field is declared with
+            :func:`hvsa_control.laws.gains.gain`, so its specs give the ROS parameters.
+        factory: ``factory(model, gains) -> Law``.
+        summary: one line, with the paper and equations.
+        takes_robot: built on a :class:`~hvsa_control.model.robot.FlexibleJointRobot` (paper
+            003's laws; also when handed the controller-side model that wraps it), not on the
+            antagonistic-joint model (paper 000's).
+    """
 
     name: str
     gains_type: type
     factory: Callable[..., Law]
     summary: str
+    takes_robot: bool = False
+
+    @property
+    def specs(self) -> tuple[GainSpec, ...]:
+        """What each gain is: kind, unit, description (in field order)."""
+        return gain_specs(self.gains_type)
 
 
 _REGISTRY: dict[str, LawEntry] = {}
 
 
-def register_law(name: str, gains_type: type, summary: str) -> Callable[[type], type]:
-    """Class decorator that makes a law selectable by name (scenario files, the node)."""
+def register_law(name: str, gains_type: type, summary: str,
+                 takes_robot: bool = False) -> Callable[[type], type]:
+    """Class decorator that makes a law selectable by name (scenario files, the node).
+
+    Raises:
+        ValueError: the name is taken.
+        TypeError: a gain is not declared with :func:`~hvsa_control.laws.gains.gain`.
+    """
 
     def decorate(cls: type) -> type:
         if name in _REGISTRY:
             raise ValueError(f'law {name!r} is registered twice')
+        gain_specs(gains_type)  # every gain declares what it is
 
         def on_robot(model: Any, gains: Any) -> Law:
             return cls(getattr(model, 'robot', model), gains)
 
-        # Gains that declare their shapes from a robot: the law takes the robot, also when
-        # handed the controller-side model that wraps it (hvsa_control.elastic).
-        robot_law = callable(getattr(gains_type, 'shapes', None))
-        _REGISTRY[name] = LawEntry(name, gains_type, on_robot if robot_law else cls, summary)
+        _REGISTRY[name] = LawEntry(name, gains_type, on_robot if takes_robot else cls, summary,
+                                   takes_robot)
         setattr(cls, 'name', name)  # noqa: B010  (the class attribute the Law protocol reads)
         return cls
 

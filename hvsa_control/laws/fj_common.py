@@ -48,96 +48,19 @@ break it); the laws check the derived form when they are built.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 import math
 from typing import Any, Callable, ClassVar, Mapping, Sequence
 
 import numpy as np
 
 from hvsa_control.errors import ConfigError, InputError
+from hvsa_control.laws.gains import DeclaredGains, gain
 from hvsa_control.model.robot import FlexibleJointRobot
 from hvsa_control.model.transmission import LinearElasticTransmission
 from hvsa_control.trajectories import Reference
 
 FloatArray = np.ndarray
-
-#: Kinds of gain a flexible-joint law declares (see :class:`GainSpec`).
-GAIN_KINDS = ('joint_vector', 'joint_matrix', 'scalar', 'integer', 'flag')
-
-
-# -- gains that declare their shapes ---------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class GainSpec:
-    """What one gain is, so that a node or a schema needs no per-law code.
-
-    Attributes:
-        name: field name in the gains dataclass.
-        kind: ``joint_vector`` (one value per joint: a number, n values or a mapping by joint
-            name), ``joint_matrix`` (n x n: a number, n diagonal values, a mapping or a full
-            matrix), ``scalar``, ``integer`` or ``flag``.
-        unit: SI unit.
-        description: one line, with the paper's equation.
-        optional: None is allowed (meaning: derived from the robot, see the description).
-    """
-
-    name: str
-    kind: str
-    unit: str
-    description: str
-    optional: bool = False
-
-    def shape(self, n: int) -> tuple[int, ...]:
-        """Full shape for a robot with n joints: (n,), (n, n) or () for the others."""
-        return {'joint_vector': (n,), 'joint_matrix': (n, n)}.get(self.kind, ())
-
-    def from_flat(self, value: Any, n: int) -> Any:
-        """A value given as a flat list (a ROS double array) back in this gain's shape.
-
-        1 value -> scalar, n values -> per joint, n*n values -> row-major matrix.
-        """
-        if self.kind in ('flag', 'integer') or value is None:
-            return value
-        array = np.asarray(value, dtype=float).reshape(-1)
-        if array.size == 1:
-            return float(array[0])
-        if self.kind == 'joint_matrix' and array.size == n * n and n > 1:
-            return array.reshape(n, n).tolist()
-        return array.tolist()
-
-
-def gain(default: Any, kind: str, unit: str, description: str, optional: bool = False) -> Any:
-    """A dataclass field that carries its GainSpec in the field metadata."""
-    if kind not in GAIN_KINDS:
-        raise ValueError(f'unknown gain kind {kind!r}; allowed: {GAIN_KINDS}')
-    return field(default=default, metadata={'kind': kind, 'unit': unit,
-                                            'description': description, 'optional': optional})
-
-
-class RobotGains:
-    """Mixin of the gains dataclasses: the gains declare their shapes from the robot."""
-
-    @classmethod
-    def specs(cls) -> tuple[GainSpec, ...]:
-        """One GainSpec per field, in field order."""
-        return tuple(GainSpec(f.name, f.metadata['kind'], f.metadata['unit'],
-                              f.metadata['description'], f.metadata['optional'])
-                     for f in fields(cls))  # type: ignore[arg-type]
-
-    @classmethod
-    def shapes(cls, robot: FlexibleJointRobot) -> dict[str, tuple[int, ...]]:
-        """Full shape of every gain for this robot (n from the robot)."""
-        return {s.name: s.shape(robot.n) for s in cls.specs()}
-
-    @classmethod
-    def from_flat(cls, robot: FlexibleJointRobot, values: Mapping[str, Any]) -> Any:
-        """Build the gains from flat values (e.g. ROS parameters), refusing unknown names."""
-        specs = {s.name: s for s in cls.specs()}
-        unknown = sorted(set(values) - set(specs))
-        if unknown:
-            raise ConfigError(f'gains.{unknown[0]}', f'unknown gain; allowed: {sorted(specs)}')
-        return cls(**{k: specs[k].from_flat(v, robot.n) for k, v in values.items()})
 
 
 def joint_vector(robot: FlexibleJointRobot, key: str, value: Any, minimum: float = 0.0,
@@ -351,7 +274,7 @@ TABLE1_STATE_FEEDBACK = {'k_p': 12000.0, 'k_d': 811.0, 'k_t': 2.0, 'k_s': 0.01}
 
 
 @dataclass(frozen=True)
-class StateFeedbackGains(RobotGains):
+class StateFeedbackGains(DeclaredGains):
     """Gains of torque feedback (eq. 8) plus motor PD (eq. 10), in either parameterisation.
 
     Give either the four of eq. (4) (k_p, k_d, k_t, k_s) or the four of eqs. (8)/(10)
@@ -373,6 +296,29 @@ class StateFeedbackGains(RobotGains):
 
     FEEDBACK: ClassVar[tuple[str, ...]] = ('k_p', 'k_d', 'k_t', 'k_s')
     SHAPING: ClassVar[tuple[str, ...]] = ('b_theta', 'd_s', 'k_theta', 'd_theta')
+
+    @classmethod
+    def merge(cls, current: Mapping[str, Any], changes: Mapping[str, Any],
+              robot: Any) -> dict[str, Any]:
+        """Changing gains of one parameterisation keeps the rest of it in force.
+
+        The gains not changed in the changed set take the values now in force (converted, if
+        the other set was given), and the other set is cleared: ``k_p`` alone on a law that
+        runs Table 1 gives Table 1 with that K_P; ``b_theta`` alone on a law given in eq. (4)
+        gains gives the equivalent eq. (8)/(10) gains with that B_theta.
+        """
+        changed = {name for name in changes if changes[name] is not None}
+        sets = [group for group in (cls.FEEDBACK, cls.SHAPING) if changed & set(group)]
+        if len(sets) != 1:  # none, or both: nothing to complete (both is refused later)
+            return {**current, **changes}
+        group = sets[0]
+        other = cls.SHAPING if group is cls.FEEDBACK else cls.FEEDBACK
+        shaping, feedback = cls.from_flat(current, robot.n).resolve(robot)
+        now = feedback if group is cls.FEEDBACK else shaping
+        merged = {**current, **{name: getattr(now, name).tolist() for name in group}}
+        merged.update(changes)
+        merged.update({name: None for name in other})
+        return merged
 
     def resolve(self, robot: FlexibleJointRobot) -> tuple[ShapingGains, FeedbackGains]:
         """Both parameterisations as per-joint vectors, validated against the robot."""

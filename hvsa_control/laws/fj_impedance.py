@@ -45,10 +45,11 @@ import numpy as np
 from hvsa_control.errors import ConfigError
 from hvsa_control.laws.base import Command, ensure_finite, MeasuredState, register_law
 from hvsa_control.laws.fj_common import (check_dissipation, check_reference, external_power,
-                                         gain, joint_matrix, joint_vector, PASSIVITY_NAMES,
-                                         per_joint_names, require_linear_elastic, RobotGains,
+                                         joint_matrix, joint_vector, PASSIVITY_NAMES,
+                                         per_joint_names, require_linear_elastic,
                                          shaped_dissipation, shaped_inertia, stack,
                                          static_link_position, TorqueLoop)
+from hvsa_control.laws.gains import DeclaredGains, gain
 from hvsa_control.model.bounds import gravity_hessian_bound, GravityHessianBound
 from hvsa_control.model.robot import FlexibleJointRobot
 from hvsa_control.trajectories import Reference
@@ -60,7 +61,7 @@ CONTRACTION_SAFETY = 1.2
 
 
 @dataclass(frozen=True)
-class JointImpedanceGains(RobotGains):
+class JointImpedanceGains(DeclaredGains):
     """Gains of the joint impedance law (not from the paper: it gives no joint-space numbers).
 
     Attributes:
@@ -115,7 +116,7 @@ def contraction_check(robot: FlexibleJointRobot, k_q: FloatArray,
 
 @register_law('fj_impedance', JointImpedanceGains,
               'joint impedance with online gravity compensation q_bar(theta), paper 003 '
-              'eqs. 37-38')
+              'eqs. 37-38', takes_robot=True)
 class JointImpedance:
     """Joint impedance control with exact link-side stiffness K_q.
 

@@ -18,9 +18,10 @@ from typing import Any
 import numpy as np
 
 from hvsa_control.laws.base import Command, ensure_finite, MeasuredState, register_law
-from hvsa_control.laws.fj_common import (check_reference, external_power, gain, joint_matrix,
+from hvsa_control.laws.fj_common import (check_reference, external_power, joint_matrix,
                                          PASSIVITY_NAMES, per_joint_names, regulation_storage,
-                                         require_linear_elastic, RobotGains, stack)
+                                         require_linear_elastic, stack)
+from hvsa_control.laws.gains import DeclaredGains, gain
 from hvsa_control.model.robot import FlexibleJointRobot
 from hvsa_control.trajectories import Reference
 
@@ -28,7 +29,7 @@ FloatArray = np.ndarray
 
 
 @dataclass(frozen=True)
-class MotorPDGravityGains(RobotGains):
+class MotorPDGravityGains(DeclaredGains):
     """Gains of eq. (10) without torque feedback (Table 1, PD of Fig. 4(b), are the defaults).
 
     Attributes:
@@ -41,7 +42,8 @@ class MotorPDGravityGains(RobotGains):
 
 
 @register_law('fj_pd', MotorPDGravityGains,
-              'motor PD with gravity compensation at q_d, paper 003 eqs. 5 and 10')
+              'motor PD with gravity compensation at q_d, paper 003 eqs. 5 and 10',
+              takes_robot=True)
 class MotorPDGravity:
     """Motor PD plus g(q_d) for a robot with linear elastic joints.
 

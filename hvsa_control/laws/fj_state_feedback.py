@@ -29,7 +29,8 @@ FloatArray = np.ndarray
 
 
 @register_law('fj_state_feedback', StateFeedbackGains,
-              'torque feedback as motor-inertia shaping plus motor PD, paper 003 eqs. 4-10')
+              'torque feedback as motor-inertia shaping plus motor PD, paper 003 eqs. 4-10',
+              takes_robot=True)
 class StateFeedback:
     """Eq. (8) with eq. (10) for a robot with linear elastic joints.
 

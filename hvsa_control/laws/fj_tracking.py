@@ -73,7 +73,8 @@ def shifted_reference(q: FloatArray, h: float) -> FloatArray:
 
 
 @register_law('fj_tracking', TrackingGains,
-              'torque feedback, motor PD and trajectory feed-forward, paper 003 eqs. 16-19')
+              'torque feedback, motor PD and trajectory feed-forward, paper 003 eqs. 16-19',
+              takes_robot=True)
 class TrackingFeedForward:
     """Tracking controller of Sec. 3.5 for a robot with linear elastic joints.
 

@@ -20,6 +20,7 @@ from hvsa_control.antagonistic import AntagonisticJointModel
 from hvsa_control.config import Gain
 from hvsa_control.laws.base import (as_matrix, Command, ensure_finite, MeasuredState,
                                     register_law)
+from hvsa_control.laws.gains import DeclaredGains, gain
 from hvsa_control.laws.manifold import OffManifold
 from hvsa_control.trajectories import Reference
 
@@ -27,7 +28,7 @@ FloatArray = np.ndarray
 
 
 @dataclass(frozen=True)
-class IIGains:
+class IIGains(DeclaredGains):
     """Gains of the I&I law. Scalars, diagonals or full matrices are accepted.
 
     Attributes:
@@ -38,11 +39,14 @@ class IIGains:
         use_external_torque: feed the external-torque estimate into the law (paper: yes).
     """
 
-    kp: Gain = 500.0
-    kd: Gain = 50.0
-    kz1: Gain = ((100.0, 25.0), (25.0, 100.0))
-    kz2: Gain = ((50.0, 5.0), (5.0, 50.0))
-    use_external_torque: bool = True
+    kp: Gain = gain(500.0, 'joint_matrix', 'N m/rad', 'target link stiffness Kp, eq. 16')
+    kd: Gain = gain(50.0, 'joint_matrix', 'N m s/rad', 'target link damping Kd, eq. 16')
+    kz1: Gain = gain(((100.0, 25.0), (25.0, 100.0)), 'motor_matrix', '1/s^2',
+                     'off-manifold stiffness Kz1, eq. 31')
+    kz2: Gain = gain(((50.0, 5.0), (5.0, 50.0)), 'motor_matrix', '1/s',
+                     'off-manifold damping Kz2, eq. 31')
+    use_external_torque: bool = gain(True, 'flag', '-',
+                                     'feed the external-torque estimate into the law')
 
 
 @register_law('ii', IIGains, 'Immersion and Invariance control, paper 000 Sec. IV')

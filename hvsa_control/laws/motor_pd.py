@@ -28,6 +28,7 @@ from hvsa_control.config import Gain
 from hvsa_control.errors import LawDomainError
 from hvsa_control.laws.base import (as_matrix, Command, ensure_finite, MeasuredState,
                                     register_law)
+from hvsa_control.laws.gains import DeclaredGains, gain
 from hvsa_control.laws.manifold import OffManifold
 from hvsa_control.trajectories import Reference
 
@@ -35,7 +36,7 @@ FloatArray = np.ndarray
 
 
 @dataclass(frozen=True)
-class MotorPDGains:
+class MotorPDGains(DeclaredGains):
     """Gains of the motor PD.
 
     Attributes:
@@ -44,9 +45,9 @@ class MotorPDGains:
         feedforward: add M_m theta_des'' (paper: yes).
     """
 
-    kp: Gain = 250.0
-    kd: Gain = 25.0
-    feedforward: bool = True
+    kp: Gain = gain(250.0, 'motor_matrix', 'N m/rad', 'motor stiffness Kpm, eq. 52')
+    kd: Gain = gain(25.0, 'motor_matrix', 'N m s/rad', 'motor damping Kdm, eq. 52')
+    feedforward: bool = gain(True, 'flag', '-', "add M_m theta_des''")
 
 
 @register_law('motor_pd', MotorPDGains, 'motor PD with pretension set-points, paper 000 eq. 52')
