@@ -120,6 +120,13 @@ class Controller:
         new.set_trajectory(max(start, now), ordered, check_from=now)
         return new
 
+    def check_pretension_possible(self, value: Sequence[float]) -> None:
+        """Refuse (InputError) any pretension on a robot without adjustable stiffness."""
+        if isinstance(self.model, ElasticJointModel):
+            raise InputError(f'pretension {list(value)!r:.80} refused: robot '
+                             f'{self.model.robot.name!r} has linear elastic joints of fixed '
+                             'stiffness K and no pretension to set')
+
     def plan_pretension(self, base: ReferenceGenerator, now: float, value: Sequence[float],
                         ramp: float | None = None,
                         prune_before: float | None = None) -> ReferenceGenerator:
@@ -129,10 +136,7 @@ class Controller:
             InputError: the robot has no adjustable stiffness (linear elastic joints), or the
                 value breaks a bound; ``base`` is unchanged.
         """
-        if isinstance(self.model, ElasticJointModel):
-            raise InputError(f'pretension {list(value)!r:.80} refused: robot '
-                             f'{self.model.robot.name!r} has linear elastic joints of fixed '
-                             'stiffness K and no pretension to set')
+        self.check_pretension_possible(value)
         self.limits.check_pretension(self.model, value)
         new = base.copy(prune_before)
         new.set_pretension(now, self.pretension_ramp if ramp is None else ramp, value)

@@ -53,11 +53,14 @@ the acknowledgements about once per 500 to 1000 messages (about 5 ms each; ``Ack
 even when it falls behind; in realtime it stays false, because a wait would delay commands.
 
 Parameters: ``scenario`` and ``law`` (read-only) select the robot, the controller model and the
-law; ``gains.<name>`` hold the law's gains (a double for a scalar gain, or a double array:
-diagonal or row-major matrix; bools for switches) and may change at runtime, unless the new law
-would be invalid or would change the motor torque at the last valid state by more than
-``max_gain_change_jump`` N m at once. ``limits.*``, ``torque_limit``, ``torque_rate_limit`` and
-the stale-state parameters are read-only.
+law; ``gains.<name>`` hold the law's gains, one parameter per gain the law declares
+(:mod:`hvsa_control.laws.gains`): a double or a double array for a per-joint, per-motor or
+matrix gain (1 value: all joints; n values: per joint or the diagonal; n x n: row-major), a
+double for a scalar, an integer or a bool. An optional gain (derived from the robot while
+unset) is declared unset; an empty array sets it back to derived. Gains may change at
+runtime, unless the new law would be invalid or would change the motor torque at the last valid
+state by more than ``max_gain_change_jump`` N m at once. ``limits.*``, ``torque_limit``,
+``torque_rate_limit`` and the stale-state parameters are read-only.
 
 A law fault (no command for a state) is logged at most once a second, with the count of the
 faults it stands for. The state readers keep only the newest state (``LATEST`` QoS).
@@ -99,6 +102,7 @@ from hvsa_control.controller import Controller
 from hvsa_control.errors import ConfigError, HvsaError, InputError, LawDomainError
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import MeasuredState
+from hvsa_control.laws.gains import GainSpec
 from hvsa_control.limits import BurstReport, InputLimits, OutputLimits, RateGate
 from hvsa_control.ratelimit import RateLimitedLog
 from hvsa_control.reference import ReferenceGenerator, Waypoint
@@ -106,11 +110,21 @@ from hvsa_control.ros_io import CLOCK, declare, float_range, GatedPublisher, int
 from hvsa_control.ros_io import joint_state, LATEST, NameOrder, run_node, set_fifo_priority
 from hvsa_control.ros_io import SETPOINT
 from hvsa_control.ros_io import spin_until_stopped, stamp_ns, STREAM
+from hvsa_control.scenario import load_scenario, make_law, Scenario
 
-#: Parameter types a numeric gain may have, and a switch.
-_NUMERIC = (Parameter.Type.DOUBLE, Parameter.Type.INTEGER, Parameter.Type.DOUBLE_ARRAY,
-            Parameter.Type.INTEGER_ARRAY)
-_SWITCH = (Parameter.Type.BOOL,)
+#: Parameter types each kind of gain may have (see hvsa_control.laws.gains).
+_NUMBERS = (Parameter.Type.DOUBLE, Parameter.Type.INTEGER)
+_ARRAYS = (Parameter.Type.DOUBLE_ARRAY, Parameter.Type.INTEGER_ARRAY)
+_GAIN_TYPES = {'flag': (Parameter.Type.BOOL,), 'integer': (Parameter.Type.INTEGER,),
+               'scalar': _NUMBERS}
+_GAIN_WANT = {'flag': 'a bool', 'integer': 'an integer', 'scalar': 'a double'}
+_ARRAY_WANT = ('a double (times the identity) or a double array (one value per joint or '
+               'motor: the diagonal; or a row-major matrix)')
+#: How a gain parameter of each array kind is read.
+_SHAPES = {'joint_vector': '1 or n values (n joints)',
+           'joint_matrix': '1 value, n diagonal values or n x n row-major',
+           'motor_vector': '1 or m values (m motors)',
+           'motor_matrix': '1 value, m diagonal values or m x m row-major'}
 #: Counters appended to the law's diagnostics.
 COUNTERS = ('refused_inputs', 'refused_states', 'saturated', 'rate_limited',
             'dropped_setpoints', 'stale', 'state_publishers')
@@ -123,34 +137,39 @@ FIRST_CYCLE_WAIT = 30.0
 PLANNER_DUTY = 0.5
 
 
-def _gain_value(value: Any) -> Any:
-    """A gain as a ROS parameter value: bool, or a flat double array."""
-    if isinstance(value, bool):
-        return value
-    return [float(v) for v in np.asarray(value, dtype=float).reshape(-1)]
+def _gain_from_param(spec: GainSpec, kind: Parameter.Type, value: Any) -> Any:
+    """A gain parameter's value as the gains dataclass takes it (flat; see GainSpec.from_flat).
+
+    An optional gain is None (derived from the robot) while unset or set to an empty array.
+
+    Raises:
+        HvsaError: naming ``gains.<name>``: the wrong type, or an empty value for a gain that
+            needs one.
+    """
+    name = f'gains.{spec.name}'
+    array_kind = spec.kind not in _GAIN_TYPES
+    allowed = _NUMBERS + _ARRAYS if array_kind else _GAIN_TYPES[spec.kind]
+    empty = kind == Parameter.Type.NOT_SET or (
+        kind.name.endswith('_ARRAY') and len(value) == 0)
+    if empty and spec.optional:
+        return None
+    if empty or kind not in allowed:
+        want = _ARRAY_WANT if array_kind else _GAIN_WANT[spec.kind]
+        unset = ' (or an empty array: derived, see its description)' if spec.optional else ''
+        got = 'an empty array' if empty else f'{kind.name.lower()} {value!r:.80}'
+        raise HvsaError(f'{name}: got {got}; give {want}{unset}')
+    if kind == Parameter.Type.INTEGER and spec.kind == 'scalar':
+        return float(value)
+    if array_kind:
+        return [float(v) for v in (value if kind in _ARRAYS else [value])]
+    return value
 
 
-def _check_gain_type(name: str, kind: Parameter.Type, switch: bool, value: Any) -> None:
-    """Refuse (HvsaError) a gain parameter of the wrong type, saying which types fit."""
-    allowed = _SWITCH if switch else _NUMERIC
-    if kind in allowed:
-        return
-    want = ('a bool' if switch else 'a double (scalar gain, or a diagonal with equal entries) '
-            'or a double array (diagonal, or row-major matrix)')
-    raise HvsaError(f'{name}: got {kind.name.lower()} {value!r}; give {want}')
-
-
-def _gain_from_param(value: Any, size: int) -> Any:
-    """Back from a parameter: a number or 1 entry -> scalar, size -> diagonal, size^2 ->
-    row-major matrix."""
-    if isinstance(value, bool):
-        return value
-    arr = np.asarray(value, dtype=float).reshape(-1)
-    if arr.size == size * size and size > 1:
-        return arr.reshape(size, size).tolist()
-    if arr.size == 1:
-        return float(arr[0])
-    return arr.tolist()
+def _gain_default(spec: GainSpec, flat: Any) -> Any:
+    """The ROS parameter value a gain is declared with (None: declared unset)."""
+    if flat is None or spec.kind in ('flag', 'integer'):
+        return flat
+    return float(flat[0]) if spec.kind == 'scalar' else flat
 
 
 @dataclass
@@ -191,15 +210,23 @@ class ControllerNode(Node):
         law_name = self._declare('law', base.controller.law, 'registered law to run',
                                  read_only=True)
         self.entry = _entry(law_name)
+        self.scenario = base
+        self.model = base.controller_model()
+        self.specs = {spec.name: spec for spec in self.entry.specs}
         gains = dict(base.controller.gains) if law_name == base.controller.law else {}
         defaults = {f.name: gains.get(f.name, f.default)
                     for f in dataclasses.fields(self.entry.gains_type)}
-        self.switches = {key for key, value in defaults.items() if isinstance(value, bool)}
-        self.gain_params: dict[str, Any] = {}
-        for key, default in defaults.items():
-            self.gain_params[key] = self._declare_gain(key, default, law_name)
-        self.scenario = base
-        self.model = base.controller_model()
+        scenario_gains: dict[str, Any] = {}
+        given: dict[str, Any] = {}
+        for key, spec in self.specs.items():
+            scenario_gains[key], value = self._declare_gain(spec, defaults[key], law_name)
+            if value != scenario_gains[key]:
+                given[key] = value
+        try:  # parameters given at start change the scenario's gains as they would later
+            target = getattr(self.model, 'robot', self.model)  # what the law is built on
+            self.gain_params = self.entry.gains_type.merge(scenario_gains, given, target)
+        except ConfigError as exc:
+            raise HvsaError(str(exc)) from None
         limits = self._declare_limits()
         torque_max = self._declare(
             'torque_limit', 0.0, 'N m; |command| per motor is clipped to this (0: the bound '
@@ -214,6 +241,8 @@ class ControllerNode(Node):
             self._build_law(self.gain_params), self.model, plant.joint_names,
             plant.initial_state()[:len(plant.joint_names)], limits=limits,
             output_limits=output, first_period=base.control_period)
+        completed = {k: v for k, v in self.gain_params.items()
+                     if k not in given and v != scenario_gains[k]}
         ramp = next((e.pretension.ramp for e in sorted(base.timeline, key=lambda e: e.at)
                      if e.pretension is not None), 1.0)
         tc = next((e.external_torque.time_constant for e in sorted(
@@ -325,8 +354,10 @@ class ControllerNode(Node):
         self.create_subscription(JointState, topics.EXTERNAL_TORQUE, self._on_torque, SETPOINT)
         if self.use_sim_time:
             self.create_subscription(Clock, '/clock', self._on_clock, CLOCK)
-        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        steady = self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.02, self._drain_reports, clock=steady)
+        if completed:
+            self._show_gains(completed)
         self.create_timer(check_period, self._check_publishers, clock=steady)
         # On the node's clock: with use_sim_time it stands still while a lockstep sim waits.
         self.create_timer(max(seconds(self.stale_ns) / 2.0, 1e-3), self._check_stale)
@@ -347,18 +378,27 @@ class ControllerNode(Node):
                  int_limits: list[IntegerRange] | None = None) -> Any:
         return declare(self, name, default, description, read_only, limits, int_limits)
 
-    def _declare_gain(self, key: str, default: Any, law_name: str) -> Any:
-        """A gain parameter; a double, a double array (or a bool for a switch) are accepted."""
-        name = f'gains.{key}'
-        descriptor = ParameterDescriptor(
-            description=f'gain {key} of law {law_name} (a double: scalar; a double array: '
-            'diagonal or row-major matrix)', dynamic_typing=True)
+    def _declare_gain(self, spec: GainSpec, default: Any, law_name: str) -> tuple[Any, Any]:
+        """The parameter ``gains.<name>`` of one gain, typed by its kind; returns the default
+        and the value the parameter got, as the gains dataclass takes them (flat)."""
+        name = f'gains.{spec.name}'
         try:
-            param = self.declare_parameter(name, _gain_value(default), descriptor)
+            flat = spec.to_flat(default, self.scenario.plant.joint_names)
+        except ConfigError as exc:
+            raise HvsaError(f'scenario controller.{exc}') from None
+        what = (_GAIN_WANT[spec.kind] if spec.kind in _GAIN_WANT
+                else f'a double or a double array, {_SHAPES[spec.kind]}')
+        optional = '; unset or an empty array: derived' if spec.optional else ''
+        descriptor = ParameterDescriptor(
+            description=f'{spec.description}, {spec.unit} (law {law_name}; {what}{optional})',
+            dynamic_typing=True)
+        try:
+            param = self.declare_parameter(name, _gain_default(spec, flat), descriptor)
         except Exception as exc:  # noqa: BLE001  (rclpy raises several types for bad values)
             raise HvsaError(f'{name}: {exc}') from None
-        _check_gain_type(name, param.type_, key in self.switches, param.value)
-        return param.value
+        given = Parameter(name, value=_gain_default(spec, flat))
+        return (_gain_from_param(spec, given.type_, given.value),
+                _gain_from_param(spec, param.type_, param.value))
 
     def _declare_limits(self) -> InputLimits:
         """The input bounds: derived from the model, each overridable by a read-only
@@ -397,33 +437,35 @@ class ControllerNode(Node):
         except ConfigError as exc:
             raise HvsaError(f'limits.{exc}') from None
 
-    def _build_law(self, params: dict[str, Any]) -> Any:
+    def _build_law(self, gains: dict[str, Any]) -> Any:
         n, m = self.model.n_joints, self.model.n_tendons
-        sizes = {'kp': n, 'kd': n, 'kz1': m, 'kz2': m}
-        if self.entry.name == 'motor_pd':
-            sizes = {'kp': m, 'kd': m}
         try:
-            values = {k: _gain_from_param(v, sizes.get(k, 1)) for k, v in params.items()}
-            return self.entry.factory(self.model, self.entry.gains_type(**values))
+            values = self.entry.gains_type.from_flat(gains, n, m)
+            return make_law(self.entry, self.model, values, self.scenario.plant.joint_names)
         except (ConfigError, TypeError, ValueError) as exc:
-            raise HvsaError(f'gains: {exc}') from None
+            raise HvsaError(f'{exc}' if isinstance(exc, ConfigError) else f'gains: {exc}'
+                            ) from None
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
-        gains = dict(self.gain_params)
-        changed = False
+        changes: dict[str, Any] = {}
         for p in params:
             if p.name.startswith('gains.'):
+                spec = self.specs[p.name[len('gains.'):]]  # rclpy refuses undeclared names
+                if p.type_ == Parameter.Type.NOT_SET:
+                    return SetParametersResult(successful=False, reason=(
+                        f'{p.name}: a gain cannot be undeclared' + (
+                            '; set it to an empty array to use the derived value'
+                            if spec.optional else '')))
                 try:
-                    _check_gain_type(p.name, p.type_, p.name[len('gains.'):] in self.switches,
-                                     p.value)
+                    changes[spec.name] = _gain_from_param(spec, p.type_, p.value)
                 except HvsaError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
-                gains[p.name[len('gains.'):]] = p.value
-                changed = True
-        if changed:
+        if changes:
             try:
+                target = getattr(self.model, 'robot', self.model)  # what the law is built on
+                gains = self.entry.gains_type.merge(self.gain_params, changes, target)
                 law = self._build_law(gains)
-            except HvsaError as exc:
+            except (ConfigError, HvsaError) as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             jump = self._command_jump(law)
             if not jump <= self.max_jump:
@@ -431,9 +473,13 @@ class ControllerNode(Node):
                     f'the new gains would change the motor torque by {jump:.3g} N m at once '
                     f'at the last valid state (max_gain_change_jump = {self.max_jump} N m); '
                     'change them in smaller steps'))
+            completed = {k: v for k, v in gains.items()
+                         if k not in changes and v != self.gain_params[k]}
             self.gain_params = gains
             self.controller.law = law
             self.get_logger().info(f'gains changed: {gains}')
+            if completed:
+                self._show_gains(completed)
         for p in params:
             if p.name == 'pretension_ramp_time':
                 self.controller.pretension_ramp = p.value
@@ -442,6 +488,22 @@ class ControllerNode(Node):
             elif p.name == 'max_gain_change_jump':
                 self.max_jump = p.value
         return SetParametersResult(successful=True)
+
+    def _show_gains(self, gains: dict[str, Any]) -> None:
+        """Make the parameters of gains that a change completed (see ``merge`` of the gains)
+        show the values now in force. Parameters cannot be set from their own callback, so a
+        one-shot steady timer does it; a gain changed again meanwhile is left as it is."""
+        def update() -> None:
+            timer.cancel()
+            self.destroy_timer(timer)
+            now = [Parameter(f'gains.{k}', Parameter.Type.DOUBLE_ARRAY, [] if v is None else v)
+                   for k, v in gains.items() if self.gain_params[k] == v]
+            for result in self.set_parameters(now):
+                if not result.successful:
+                    self.get_logger().warning(f'could not show a completed gain: '
+                                              f'{result.reason}')
+
+        timer = self.create_timer(0.0, update, clock=self.steady)
 
     def _command_jump(self, law: Any) -> float:
         """How far the new law moves the command at the last valid state, N m (inf if it
@@ -561,6 +623,7 @@ class ControllerNode(Node):
                 done = (f'trajectory with {len(waypoints)} point(s) accepted, start '
                         f't = {start:.4f} s')
             elif job.kind == 'pretension':
+                controller.check_pretension_possible(job.message.data)
                 values = _values(job.message.data, 'pretension', self.model.n_pretension)
                 start = earliest
                 plan = controller.plan_pretension(self._planned, start, values, job.setting,
@@ -771,8 +834,7 @@ def _values(data: Any, what: str, size: int) -> list[float]:
     return [float(v) for v in data]
 
 
-def _load(name: str, overrides: dict[str, Any] | None = None) -> Any:
-    from hvsa_control.scenario import load_scenario
+def _load(name: str, overrides: dict[str, Any] | None = None) -> Scenario:
     return load_scenario(name, overrides)
 
 

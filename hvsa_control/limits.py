@@ -137,6 +137,11 @@ class InputLimits:
             return  # the reference generator names that
         forces = model.coupling_pinv @ tau
         if np.any(np.abs(forces) > self.force_bound):
+            if isinstance(model, ElasticJointModel):
+                raise InputError(
+                    f'external torque {tau.tolist()} N m exceeds what the joints transmit; the '
+                    f'bound is tau_max = {list(self.max_tendon_force)} N m (the effort limits '
+                    'of the URDF joints)')
             raise InputError(
                 f'external torque {tau.tolist()} N m needs tendon forces {forces.tolist()} N m '
                 f'to carry; the bound is max_tendon_force = {list(self.max_tendon_force)} N m')

@@ -4,116 +4,23 @@ from __future__ import annotations
 
 import math
 
+from controller_probe import controller_graph
 import numpy as np
 import pytest
 
 from hvsa_control import topics
-from hvsa_control.ros_io import CLOCK, joint_state, SETPOINT, stamp, STREAM
-from ros_helpers import ros_process, wait_for_subscriptions
+from hvsa_control.ros_io import joint_state, stamp, STREAM
+from ros_helpers import wait_for_subscriptions
 
 W_N = 5.0 * math.sqrt(2.0)
 
 
 @pytest.fixture
 def graph(ros_context, tmp_path, request):
-    """A running controller and a probe node publishing its inputs, reading its outputs."""
-    from rcl_interfaces.srv import SetParameters
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-    from trajectory_msgs.msg import JointTrajectory
-
-    from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import String
-
-    node = ros_context.create_node('probe', namespace='/hvsa')
-    got = {'command': [], 'reference': [], 'diag': [], 'refusals': []}
-    node.create_subscription(JointState, topics.TORQUE_COMMAND, got['command'].append, STREAM)
-    node.create_subscription(JointState, topics.REFERENCE, got['reference'].append, STREAM)
-    node.create_subscription(JointState, topics.DIAGNOSTICS, got['diag'].append, STREAM)
-    node.create_subscription(String, topics.REFUSALS, lambda m: got['refusals'].append(m.data),
-                             SETPOINT)
-    pubs = {
-        'clock': node.create_publisher(Clock, '/clock', CLOCK),
-        'link': node.create_publisher(JointState, topics.LINK_STATE, STREAM),
-        'motor': node.create_publisher(JointState, topics.MOTOR_STATE, STREAM),
-        'trajectory': node.create_publisher(JointTrajectory, topics.TRAJECTORY, SETPOINT),
-        'pretension': node.create_publisher(Float64MultiArray, topics.PRETENSION, SETPOINT),
-        'torque': node.create_publisher(JointState, topics.EXTERNAL_TORQUE, SETPOINT),
-    }
-    client = node.create_client(SetParameters, '/hvsa/hvsa_controller/set_parameters')
-    # The probe is the simulator here: it owns the (simulated) time and stamps states with it.
+    """A running controller (paper 000's joint) and a probe node that is its simulator."""
     extra = list(getattr(request, 'param', []))  # more controller arguments (indirect)
-    with ros_process('hvsa_control.controller_node', '--ros-args', '-r', '__ns:=/hvsa',
-                     '-p', 'use_sim_time:=true', *extra, env=ros_context.env(),
-                     log_path=tmp_path / 'controller.log') as proc:
-        for pub in pubs.values():
-            wait_for_subscriptions(pub, 1, timeout=20)
-        ros_context.spin_until(lambda: client.service_is_ready(), 20, 'parameter service')
-        yield Graph(ros_context, node, pubs, got, client, proc)
-
-
-class Graph:
-    def __init__(self, ctx, node, pubs, got, client, proc):
-        self.ctx, self.node, self.pubs, self.got, self.client, self.proc = (
-            ctx, node, pubs, got, client, proc)
-
-    def settle(self, seconds: float = 0.3) -> None:
-        import time
-        end = time.monotonic() + seconds
-        self.ctx.spin_until(lambda: time.monotonic() > end, seconds + 5)
-
-    def clock(self, ns: int) -> None:
-        """Set the simulated time to ns and give the controller time to read it."""
-        from rosgraph_msgs.msg import Clock
-        self.pubs['clock'].publish(Clock(clock=stamp(ns)))
-        self.settle(0.05)
-
-    def state(self, ns: int, q=0.0, theta=(0.0, 0.0)) -> None:
-        """Publish the clock and one link and motor state stamped ns; wait for the answer."""
-        self.clock(ns)
-        diags = len(self.got['diag'])
-        self.pubs['link'].publish(joint_state(ns, ['joint'], np.array([q]), np.zeros(1),
-                                              np.zeros(1)))
-        self.pubs['motor'].publish(joint_state(ns, ['motor_1', 'motor_2'], np.array(theta),
-                                               np.zeros(2), np.zeros(2)))
-        # Every state here is on the 1 ms diagnostics grid, so diagnostics follow the command.
-        self.ctx.spin_until(lambda: self.answer(ns) is not None
-                            and len(self.got['diag']) > diags, 10, 'a command')
-
-    def answer(self, ns: int):
-        """The command stamped ns, if one came."""
-        for msg in reversed(self.got['command']):
-            if msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == ns:
-                return msg
-        return None
-
-    def trajectory(self, names, points, start_ns=0) -> None:
-        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-        msg = JointTrajectory(joint_names=names)
-        msg.header.stamp = stamp(start_ns)
-        for t, pos, vel in points:
-            p = JointTrajectoryPoint(positions=pos, velocities=vel)
-            p.time_from_start.sec, p.time_from_start.nanosec = int(t), int(round(
-                (t - int(t)) * 1e9))
-            msg.points.append(p)
-        self.pubs['trajectory'].publish(msg)
-
-    def pretension(self, values) -> None:
-        from std_msgs.msg import Float64MultiArray
-        self.pubs['pretension'].publish(Float64MultiArray(data=list(values)))
-
-    def diag(self, name: str) -> float:
-        msg = self.got['diag'][-1]
-        return msg.position[list(msg.name).index(name)]
-
-    def set_param(self, name: str, value):
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter
-        request = SetParameters.Request(
-            parameters=[Parameter(name, value=value).to_parameter_msg()])
-        future = self.client.call_async(request)
-        self.ctx.spin_until(lambda: future.done(), 10, f'set {name}')
-        return future.result().results[0]
+    with controller_graph(ros_context, tmp_path, *extra) as probe:
+        yield probe
 
 
 def test_bad_setpoints_are_refused_counted_and_the_last_reference_stays(graph):
@@ -147,7 +54,7 @@ def test_bad_setpoints_are_refused_counted_and_the_last_reference_stays(graph):
     # A valid trajectory after all that is accepted and followed; it starts once the 1 s
     # pretension ramp is done (before that the tendons could not carry the motion).
     graph.trajectory(['joint'], [(0.5, [0.2], [])], start_ns=1_500_000_000)
-    graph.settle()
+    graph.accepted('trajectory with 1 point')
     graph.state(1_800_000_000)
     assert 0.0 < graph.got['reference'][-1].position[0] < 0.2
     assert graph.diag('refused_inputs') == len(bad)
@@ -215,7 +122,7 @@ def test_setpoints_out_of_bounds_are_refused_naming_the_bound(graph):
             f'{limits.max_trajectory_points}') in log
     # Not stuck: a valid move is accepted and followed.
     graph.trajectory(['joint'], [(0.5, [0.2], [])], start_ns=1_500_000_000)
-    graph.settle()
+    graph.accepted('trajectory with 1 point')
     graph.state(1_800_000_000)
     assert 0.0 < graph.got['reference'][-1].position[0] < 0.2
     assert graph.diag('refused_inputs') == 4
@@ -269,9 +176,12 @@ def test_injected_states_are_refused_and_the_gain_guard_measures_a_trusted_state
     graph.ctx.spin_until(lambda: any('more than one publisher' in text
                                      for text in graph.got['refusals']), 10,
                          'the second publisher reported')
+    # The intruder's states may arrive after the check (a busy machine delays them).
+    graph.ctx.spin_until(lambda: any('from the clock of the controller' in text
+                                     and 'state_stamp_window' in text
+                                     for text in graph.got['refusals']), 10,
+                         "the intruder's stamps reported")
     assert len(graph.got['command']) == count
-    assert any('from the clock of the controller' in text and 'state_stamp_window' in text
-               for text in graph.got['refusals'])
     result = graph.set_param('gains.kp', [1e308])
     assert not result.successful and 'max_gain_change_jump' in result.reason
     assert all(m.header.stamp.sec < 10**6 for m in graph.got['command'] + graph.got['diag'])

@@ -68,10 +68,8 @@ def send_timeline(ros_context, node, joints: list[str]) -> None:
     assert pub_tau.wait_for_all_acked(Duration(seconds=5.0))
 
 
-#: Laws whose every gain is a number. fj_state_feedback, fj_tracking and fj_impedance have
-#: optional gains (None: derived from the robot) that controller_node cannot declare as ROS
-#: parameters yet; they join this list when it can.
-LOCKSTEP_LAWS = ['fj_pd']
+#: Every paper-003 law, each with its shipped lwr_joint2 scenario (optional gains unset).
+LOCKSTEP_LAWS = ['fj_pd', 'fj_state_feedback', 'fj_tracking', 'fj_impedance']
 
 
 @pytest.mark.parametrize('law', LOCKSTEP_LAWS)

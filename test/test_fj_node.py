@@ -1,0 +1,315 @@
+"""The controller node runs any registered law on any robot from the law's declared gains.
+
+The node declares one ``gains.<name>`` parameter per gain a law declares
+(:mod:`hvsa_control.laws.gains`), typed by its kind; nothing in the node names a law. Here:
+every shipped scenario's law built from those parameters commands what the offline law
+commands; a law registered only in this test runs on the node unchanged; and paper 003's bad
+inputs on a 7-joint robot are refused with their reason on ``controller/refusals`` while the
+last valid reference stays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Any
+
+from controller_probe import controller_graph
+import numpy as np
+import pytest
+
+from hvsa_control.laws import registered_laws
+from hvsa_control.laws.base import _REGISTRY, Command, MeasuredState, register_law
+from hvsa_control.laws.gains import DeclaredGains, gain
+from hvsa_control.ros_io import joint_state
+from hvsa_control.scenario import load_scenario, shipped_scenarios
+from hvsa_control.trajectories import Reference
+
+#: The ROS parameter types each kind of gain is declared with (None: declared unset).
+KIND_TYPES = {'flag': {'BOOL'}, 'integer': {'INTEGER'}, 'scalar': {'DOUBLE'},
+              'joint_vector': {'DOUBLE_ARRAY'}, 'joint_matrix': {'DOUBLE_ARRAY'},
+              'motor_vector': {'DOUBLE_ARRAY'}, 'motor_matrix': {'DOUBLE_ARRAY'}}
+
+
+def node_for(ros_context: Any, **params: Any) -> Any:
+    from rclpy.parameter import Parameter
+
+    from hvsa_control.controller_node import ControllerNode
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return ControllerNode(context=ros_context.context, parameter_overrides=overrides)
+
+
+def gain_params(node: Any) -> dict[str, Any]:
+    return {name: param for name, param in node._parameters.items()
+            if name.startswith('gains.')}
+
+
+def random_states(scenario: Any, count: int, seed: int) -> list[MeasuredState]:
+    rng = np.random.default_rng(seed)
+    x0 = scenario.plant.initial_state()
+    n, m = len(scenario.plant.joint_names), scenario.controller_model().n_tendons
+    states = []
+    for _ in range(count):
+        states.append(MeasuredState(x0[:n] + 0.01 * rng.standard_normal(n),
+                                    0.1 * rng.standard_normal(n),
+                                    x0[n:n + m] + 0.01 * rng.standard_normal(m),
+                                    0.1 * rng.standard_normal(m)))
+    return states
+
+
+@pytest.mark.parametrize('name', sorted(shipped_scenarios()))
+def test_the_node_declares_the_laws_gains_and_commands_what_the_offline_law_does(
+        ros_context, name: str) -> None:
+    scenario = load_scenario(name)
+    entry = registered_laws()[scenario.controller.law]
+    node = node_for(ros_context, scenario=name)
+    try:
+        params = gain_params(node)
+        assert set(params) == {f'gains.{spec.name}' for spec in entry.specs}
+        for spec in entry.specs:
+            param = params[f'gains.{spec.name}']
+            unset = param.type_.name == 'NOT_SET'
+            assert (unset and spec.optional) or param.type_.name in KIND_TYPES[spec.kind], (
+                spec, param.type_)
+            assert spec.unit in node.describe_parameter(f'gains.{spec.name}').description
+        offline = scenario.build_law()
+        online = node.controller.law
+        assert type(online) is type(offline)
+        reference = node.controller.reference.evaluate(0.0)
+        for state in random_states(scenario, 5, seed=len(name)):
+            np.testing.assert_array_equal(online.compute(0.0, state, reference).u,
+                                          offline.compute(0.0, state, reference).u)
+    finally:
+        node.destroy_node()
+
+
+# -- a law the node has never heard of ---------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _SpringGains(DeclaredGains):
+    stiffness: Any = gain(100.0, 'motor_vector', 'N m/rad', 'motor stiffness')
+    damping: Any = gain(((5.0, 0.0), (0.0, 5.0)), 'joint_matrix', 'N m s/rad', 'damping')
+    scale: float = gain(1.0, 'scalar', '1', 'output scale')
+    offset: Any = gain(None, 'joint_vector', 'N m', 'offset; unset: none', optional=True)
+    steps: int = gain(3, 'integer', '1', 'an integer')
+    enabled: bool = gain(True, 'flag', '-', 'a switch')
+
+
+class _SpringLaw:
+    name = 'test_spring'
+
+    def __init__(self, robot: Any, gains: _SpringGains) -> None:
+        n = robot.n
+        self.k = np.broadcast_to(np.asarray(gains.stiffness, dtype=float), (n,)).copy()
+        damping = np.asarray(gains.damping, dtype=float)
+        self.d = damping if damping.ndim == 2 else np.diag(np.broadcast_to(damping, (n,)))
+        self.offset = np.zeros(n) if gains.offset is None else np.asarray(gains.offset)
+        self.scale = gains.scale if gains.enabled else 0.0
+        self.gains = gains
+
+    @property
+    def diagnostic_names(self) -> tuple[str, ...]:
+        return ()
+
+    def compute(self, t: float, state: MeasuredState, reference: Reference,
+                diagnostics: bool = True) -> Command:
+        u = self.scale * (-self.k * (state.theta - reference.q[0]) - self.d @ state.theta_d
+                          + self.offset)
+        return Command(u, np.zeros(0) if diagnostics else None)
+
+
+@pytest.fixture
+def spring_law():
+    register_law('test_spring', _SpringGains, 'a test law', takes_robot=True)(_SpringLaw)
+    try:
+        yield
+    finally:
+        del _REGISTRY['test_spring']
+
+
+def test_a_new_law_runs_on_the_node_from_its_declared_gains(ros_context, spring_law) -> None:
+    from rclpy.parameter import Parameter
+    node = node_for(ros_context, scenario='panda_fj_fj_pd', law='test_spring',
+                    **{'gains.stiffness': [float(k) for k in range(1, 8)],
+                       'gains.damping': list(np.eye(7).reshape(-1) * 3.0)})
+    try:
+        params = gain_params(node)
+        assert {k: p.type_.name for k, p in params.items()} == {
+            'gains.stiffness': 'DOUBLE_ARRAY', 'gains.damping': 'DOUBLE_ARRAY',
+            'gains.scale': 'DOUBLE', 'gains.offset': 'NOT_SET', 'gains.steps': 'INTEGER',
+            'gains.enabled': 'BOOL'}
+        law = node.controller.law
+        np.testing.assert_array_equal(law.k, np.arange(1.0, 8.0))
+        np.testing.assert_array_equal(law.d, 3.0 * np.eye(7))
+        assert law.gains.steps == 3 and law.gains.offset is None
+        # Set at runtime, each in its kind's types; an unset optional gain can be set and
+        # set back to derived with an empty array.
+        for param, check in (
+                (Parameter('gains.offset', value=[0.0] * 7), lambda g: g.offset == [0.0] * 7),
+                (Parameter('gains.offset', value=[]), lambda g: g.offset is None),
+                (Parameter('gains.scale', value=1), lambda g: g.scale == 1.0),
+                (Parameter('gains.steps', value=4), lambda g: g.steps == 4),
+                (Parameter('gains.damping', value=2.0), lambda g: g.damping == 2.0)):
+            result = node.set_parameters([param])[0]
+            assert result.successful, (param.name, result.reason)
+            assert check(node.controller.law.gains), param.name
+        for param, reason in (
+                (Parameter('gains.steps', value=2.5), 'gains.steps: got double 2.5; give an '
+                 'integer'),
+                (Parameter('gains.enabled', value=1.0), 'give a bool'),
+                (Parameter('gains.scale', value=[1.0, 2.0]), 'give a double'),
+                (Parameter('gains.stiffness', value='stiff'), 'give a double'),
+                (Parameter('gains.stiffness', value=[]), 'gains.stiffness: got an empty array'),
+                (Parameter('gains.offset', Parameter.Type.NOT_SET), 'cannot be undeclared')):
+            result = node.set_parameters([param])[0]
+            assert not result.successful and reason in result.reason, (param, result.reason)
+        assert node.controller.law.gains.steps == 4  # the last valid law stays
+    finally:
+        node.destroy_node()
+
+
+def test_a_refused_gain_at_start_starts_nothing(ros_context) -> None:
+    from hvsa_control.errors import HvsaError
+    cases = [
+        ({'scenario': 'panda_fj_fj_impedance', 'gains.k_q': 5000.0}, 'gains.k_q',
+         'min joint stiffness'),
+        ({'scenario': 'panda_fj_fj_pd', 'gains.k_theta': [1.0] * 6}, 'gains.k_theta', '7'),
+        ({'scenario': 'lwr_joint2_fj_state_feedback', 'gains.k_p': [12000.0],
+          'gains.b_theta': [1.0]}, 'gains.b_theta', 'not both'),
+        ({'scenario': 'lwr_joint2_fj_state_feedback', 'gains.b_theta': [5.0],
+          'gains.d_s': [1.0], 'gains.k_theta': [1.0], 'gains.d_theta': [1.0]},
+         'gains.b_theta', 'B_theta'),
+        ({'scenario': 'lwr_joint2_fj_pd', 'law': 'ii'}, 'law', 'antagonistic tendon joint'),
+        ({'scenario': 'antagonistic_ii', 'law': 'fj_pd'}, 'law', 'linear elastic joints'),
+        ({'scenario': 'antagonistic_ii', 'gains.kz1': [1.0, 2.0, 3.0]}, 'gains.kz1',
+         '2 diagonal entries'),
+    ]
+    for params, key, text in cases:
+        with pytest.raises(HvsaError) as info:
+            node_for(ros_context, **params).destroy_node()
+        assert str(info.value).startswith(key) and text in str(info.value), (params, info.value)
+
+
+def spin_for(ros_context: Any, node: Any, seconds: float) -> None:
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=ros_context.context)
+    executor.add_node(node)
+    end = time.monotonic() + seconds
+    try:
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.02)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+
+
+def test_one_gain_of_a_parameterisation_changes_alone_and_the_rest_stays_in_force(
+        ros_context) -> None:
+    """The state feedback takes its gains as eq. (4) or as eqs. (8)/(10): setting one gain of
+    a set keeps the others in force (converted if the law ran on the other set), and the
+    parameters show what is in force."""
+    from rclpy.parameter import Parameter
+
+    from hvsa_control.laws.fj_common import StateFeedbackGains
+    robot = load_scenario('lwr_joint2_fj_state_feedback').controller_model().robot
+    node = node_for(ros_context, scenario='lwr_joint2_fj_state_feedback',
+                    **{'gains.k_d': [900.0]})  # Table 1 with K_D = 900, from the start
+    try:
+        def shown() -> dict[str, Any]:
+            return {k[len('gains.'):]: p.value for k, p in gain_params(node).items()}
+
+        spin_for(ros_context, node, 0.3)
+        assert shown() == {'k_p': [12000.0], 'k_d': [900.0], 'k_t': [2.0], 'k_s': [0.01],
+                           'b_theta': None, 'd_s': None, 'k_theta': None, 'd_theta': None}
+        assert node.set_parameters([Parameter('gains.k_p', value=13000.0)])[0].successful
+        spin_for(ros_context, node, 0.3)
+        assert shown()['k_p'] == 13000.0 and shown()['k_d'] == [900.0]
+        # One gain of the other set: the law runs on eqs. (8)/(10) now, equivalent to what
+        # was in force except B_theta; eq. (4)'s parameters are cleared (empty arrays).
+        before = StateFeedbackGains(k_p=13000.0, k_d=900.0, k_t=2.0, k_s=0.01).resolve(robot)[0]
+        assert node.set_parameters([Parameter('gains.b_theta', value=[1.5])])[0].successful
+        spin_for(ros_context, node, 0.3)
+        values = shown()
+        assert all(values[k] == [] for k in StateFeedbackGains.FEEDBACK), values
+        assert values['b_theta'] == [1.5]
+        for name in ('d_s', 'k_theta', 'd_theta'):
+            assert values[name] == getattr(before, name).tolist(), name
+        law = node.controller.law
+        np.testing.assert_array_equal(law.loop.b_theta, [1.5])
+        # Both sets at once are refused, and the law in force stays.
+        result = node.set_parameters_atomically([Parameter('gains.k_p', value=1.0),
+                                                 Parameter('gains.d_s', value=1.0)])
+        assert not result.successful and 'not both' in result.reason, result.reason
+        assert node.controller.law is law
+    finally:
+        node.destroy_node()
+
+
+# -- n-joint inputs over ROS -------------------------------------------------------------------
+
+
+@pytest.fixture
+def panda(ros_context, tmp_path):
+    """A controller process on panda_fj_fj_impedance; the probe is its simulator and holds
+    the robot at its initial state."""
+    scenario = load_scenario('panda_fj_fj_impedance')
+    with controller_graph(ros_context, tmp_path, '-p', 'scenario:=panda_fj_fj_impedance',
+                          joints=scenario.plant.joint_names,
+                          motors=scenario.plant.motor_names) as graph:
+        x0 = scenario.plant.initial_state()
+        graph.q0, graph.theta0 = x0[:7], x0[7:14]
+        yield graph
+
+
+def test_bad_n_joint_inputs_are_refused_on_controller_refusals_and_the_reference_stays(
+        panda: Any) -> None:
+    from std_msgs.msg import Float64MultiArray
+
+    panda.state(0, panda.q0, panda.theta0)
+    joints = panda.joints
+    goal = [float(v) + 0.05 for v in panda.q0]
+    bad = [
+        (lambda: panda.trajectory(joints[:6] + ['elbow'], [(0.5, goal, [])]), "'elbow'"),
+        (lambda: panda.trajectory(joints[:6], [(0.5, goal[:6], [])]),
+         'do not match the configured'),
+        (lambda: panda.trajectory(joints, [(0.5, goal[:6], [])]), 'needs 7 values'),
+        (lambda: panda.trajectory(joints, [(0.5, goal[:6] + [math.nan], [])]),
+         'must be finite'),
+        (lambda: panda.pubs['pretension'].publish(Float64MultiArray(data=[1.0])),
+         'no pretension to set'),
+        (lambda: panda.pubs['torque'].publish(
+            joint_state(0, joints[:6], effort=np.ones(6))), 'needs 7 value(s), got 6'),
+        (lambda: panda.pubs['torque'].publish(
+            joint_state(0, joints, effort=np.full(7, 1e300))), 'tau_max = [87.0'),
+    ]
+    for send, _reason in bad:
+        send()
+        panda.settle(0.1)
+    panda.ctx.spin_until(lambda: len(panda.got['refusals']) >= len(bad), 10, 'refusals')
+    panda.state(1_000_000, panda.q0, panda.theta0)
+    assert panda.diag('refused_inputs') == len(bad)
+    refusals = '\n'.join(panda.got['refusals'])
+    for _send, reason in bad:
+        assert reason in refusals, (reason, refusals)
+    # Gains that break the law's rules are refused with the rule, and the law stays.
+    result = panda.set_param('gains.k_q', 5000.0)
+    assert not result.successful and 'min joint stiffness' in result.reason, result.reason
+    result = panda.set_param('gains.b_theta', [10.0] * 7)
+    assert not result.successful and 'B_theta' in result.reason, result.reason
+    result = panda.set_param('gains.d_theta', [1.0] * 6)
+    assert not result.successful and 'gains.d_theta' in result.reason, result.reason
+    # The last valid reference (hold at the initial pose) is still in force...
+    ref = panda.got['reference'][-1]
+    np.testing.assert_array_equal(ref.position, panda.q0)
+    np.testing.assert_array_equal(ref.velocity, np.zeros(7))
+    # ... and a valid 7-joint move, by name in any order, is taken.
+    order = joints[::-1]
+    panda.trajectory(order, [(0.5, goal[::-1], [])], start_ns=100_000_000)
+    panda.accepted('trajectory with 1 point')
+    panda.state(350_000_000, panda.q0, panda.theta0)
+    position = np.asarray(panda.got['reference'][-1].position)
+    assert np.all(position > panda.q0) and np.all(position < np.asarray(goal))
+    assert panda.diag('refused_inputs') == len(bad)
