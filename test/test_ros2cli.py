@@ -4,9 +4,10 @@ These tests need the ``ros2`` command line in the venv (the ros2cli bundle: ``sc
 installs it when ``HVSA_ROS2CLI`` names its folder, and ``.ci/run`` sets that to
 ``../shared/ros2cli``). Without it they skip, saying so.
 
-* :func:`test_readme_ros2_lines`: the README block ``ros2-lines: graph`` starts the graph with
-  ``ros2 launch``; every line of ``ros2-lines: setpoints`` must exit 0 and take effect (the
-  nodes log each accepted setpoint and parameter).
+* :func:`test_readme_ros2_lines`: the README block ``ros2-lines: graph`` (paper 000's joint;
+  ``graph-003``: the LWR joint with paper 003's state feedback) starts the graph with ``ros2
+  launch``; every line of ``ros2-lines: setpoints`` (``setpoints-003``) must exit 0 and take
+  effect (the nodes log each accepted setpoint and parameter).
 * :func:`test_launch_ctrl_c`: Ctrl-C in the terminal of ``ros2 launch``, i.e. SIGINT to the
   whole process group while parameter requests are in flight (launch then forwards a second
   SIGINT to each node): every process ends cleanly, without a traceback, and the bag is closed.
@@ -116,9 +117,27 @@ def ros2_daemon_stopped(env: dict[str, str], cwd: Path) -> Iterator[None]:
                        timeout=60)
 
 
-def test_readme_ros2_lines(tmp_path: Path) -> None:
-    (graph,) = readme_block('graph')
-    setpoints = readme_block('setpoints')
+#: What each README graph's setpoint lines must make the nodes log (they log what they take).
+README_GRAPHS = {
+    '000': ('graph', 'setpoints', (
+        r'hvsa_controller.*pretension to \[7\.07',
+        r'hvsa_controller.*trajectory with 1 point\(s\) accepted',
+        r'hvsa_sim.*external torque step to \[1\.0\]',
+        r'hvsa_controller.*external torque estimate to \[1\.0\]',
+        r'hvsa_controller.*gains changed')),
+    '003': ('graph-003', 'setpoints-003', (
+        r"hvsa_controller.*gains changed: \{'k_p': \[13000\.0\], 'k_d': \[811\.0\]",
+        r'hvsa_controller.*trajectory with 1 point\(s\) accepted',
+        r'hvsa_sim.*external torque step to \[10\.0\]',
+        r'hvsa_controller.*external torque estimate to \[10\.0\]')),
+}
+
+
+@pytest.mark.parametrize('paper', sorted(README_GRAPHS))
+def test_readme_ros2_lines(tmp_path: Path, paper: str) -> None:
+    graph_block, setpoints_block, patterns = README_GRAPHS[paper]
+    (graph,) = readme_block(graph_block)
+    setpoints = readme_block(setpoints_block)
     assert graph.startswith('ros2 launch ') and all(s.startswith('ros2 ') for s in setpoints)
     with claim_domain_id() as domain_id:
         env = _env(tmp_path, domain_id)
@@ -146,11 +165,7 @@ def test_readme_ros2_lines(tmp_path: Path) -> None:
                     f'{line}\nexit {result.returncode}\n{result.stdout}\n{result.stderr}\n'
                     f'{log.read_text()[-3000:]}')
             # Each line took effect where it should (the nodes log what they accept).
-            for pattern in (r'hvsa_controller.*pretension to \[7\.07',
-                            r'hvsa_controller.*trajectory with 1 point\(s\) accepted',
-                            r'hvsa_sim.*external torque step to \[1\.0\]',
-                            r'hvsa_controller.*external torque estimate to \[1\.0\]',
-                            r'hvsa_controller.*gains changed'):
+            for pattern in patterns:
                 _wait_for(log, pattern, proc, 10.0)
             refusals = [line for line in log.read_text().splitlines() if 'refused' in line]
             assert not refusals, '\n'.join(refusals)
