@@ -196,6 +196,10 @@ class _Report:
 class ControllerNode(Node):
     """The controller node. Raises HvsaError (exit 2) on a refused configuration."""
 
+    #: Overrides under these prefixes must name a declared parameter (see ros_io).
+    OWNED_PARAMETERS = ('gains.', 'limits.')
+    OVERRIDE_HINT = {'gains.': 'the gains are those of the law the node runs (parameter law)'}
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(topics.CONTROLLER_NODE, **kwargs)
         name = self._declare('scenario', 'antagonistic_ii',

@@ -208,6 +208,30 @@ def declare(node: Any, name: str, default: Any, description: str, read_only: boo
         raise HvsaError(f'{name}: {exc}') from None
 
 
+def refuse_unknown_overrides(node: Any) -> None:
+    """Refuse (HvsaError) a parameter override that names no declared parameter under one of
+    the node's own prefixes (its class attribute ``OWNED_PARAMETERS``, e.g. ``gains.``): a
+    typo there (``gains.k_pp``) or a value the node cannot take must not be ignored. Other
+    undeclared overrides get one warning (a params file may hold other nodes' parameters under
+    ``/**``). ``OVERRIDE_HINT`` (if the node has one) says what to do instead.
+
+    Called by :func:`run_node` after the node is built, so every parameter is declared.
+    """
+    declared = set(node._parameters)
+    unknown = sorted(name for name in node._parameter_overrides if name not in declared)
+    owned = tuple(getattr(node, 'OWNED_PARAMETERS', ()))
+    refused = [name for name in unknown if owned and name.startswith(owned)]
+    if refused:
+        prefix = next(p for p in owned if refused[0].startswith(p))
+        near = sorted(name for name in declared if name.startswith(prefix))
+        hint = getattr(node, 'OVERRIDE_HINT', {}).get(prefix, '')
+        raise HvsaError(f'{refused[0]}: {node.get_name()} has no such parameter; its '
+                        f'parameters under {prefix!r}: {near}{"; " + hint if hint else ""}')
+    if unknown:
+        node.get_logger().warning(f'ignoring parameter(s) {unknown} that {node.get_name()} '
+                                  'does not have')
+
+
 def make_executor(context: Any = None) -> Any:
     """rclpy's EventsExecutor (about 3x less CPU per message here), else the default one.
 
@@ -385,6 +409,7 @@ def run_node(prog: str, build: Callable[[], NodeT], args: list[str] | None = Non
     try:
         try:
             node = build()
+            refuse_unknown_overrides(node)
         except HvsaError as exc:
             print(f'{prog}: error: {exc}', file=sys.stderr)
             return EXIT_CONFIG

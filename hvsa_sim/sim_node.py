@@ -114,6 +114,12 @@ PLANT_VECTORS = ('motor_inertia', 'tendon_stiffness', 'tendon_gamma', 'motor_fri
 class SimNode(Node):
     """The simulator node. Raises HvsaError (exit 2) on a refused configuration."""
 
+    #: Overrides under these prefixes must name a declared parameter (see ros_io).
+    OWNED_PARAMETERS = ('plant.',)
+    OVERRIDE_HINT = {'plant.': 'plant.* parameters exist for a plant given by its parameters '
+                     '(no plant.robot); a robot takes them from its robot file: give a copy '
+                     'with your values as plant.robot in a scenario file'}
+
     def __init__(self) -> None:
         super().__init__(topics.SIM_NODE)
         self.exit_code: int | None = None
@@ -265,7 +271,7 @@ class SimNode(Node):
                                   read_only=True, limits=float_range(1e-9, 1e6))
             if value != getattr(base, key):
                 overrides[key] = value
-        for key in PLANT_VECTORS:
+        for key in () if base.plant.robot else PLANT_VECTORS:
             value = self._declare(f'plant.{key}', [float(v) for v in getattr(base.plant, key)],
                                   'overrides the scenario (one value per motor)', read_only=True)
             if list(value) != list(getattr(base.plant, key)):

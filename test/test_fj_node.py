@@ -24,6 +24,7 @@ from hvsa_control.laws.gains import DeclaredGains, gain
 from hvsa_control.ros_io import joint_state
 from hvsa_control.scenario import load_scenario, shipped_scenarios
 from hvsa_control.trajectories import Reference
+from ros_helpers import ros_process
 
 #: The ROS parameter types each kind of gain is declared with (None: declared unset).
 KIND_TYPES = {'flag': {'BOOL'}, 'integer': {'INTEGER'}, 'scalar': {'DOUBLE'},
@@ -313,3 +314,37 @@ def test_bad_n_joint_inputs_are_refused_on_controller_refusals_and_the_reference
     position = np.asarray(panda.got['reference'][-1].position)
     assert np.all(position > panda.q0) and np.all(position < np.asarray(goal))
     assert panda.diag('refused_inputs') == len(bad)
+
+
+# -- overrides the nodes do not have ---------------------------------------------------------
+
+
+@pytest.mark.parametrize('module,args,text', [
+    ('hvsa_control.controller_node', ['scenario:=lwr_joint2_fj_pd', 'gains.kp:=5.0'],
+     "gains.kp: hvsa_controller has no such parameter; its parameters under 'gains.': "
+     "['gains.d_theta', 'gains.k_theta']"),
+    ('hvsa_control.controller_node', ['scenario:=antagonistic_ii', 'limits.stamp_windw:=1.0'],
+     'limits.stamp_windw: hvsa_controller has no such parameter'),
+    ('hvsa_sim.sim_node', ['scenario:=panda_fj_fj_pd', 'plant.motor_inertia:=[1.0]'],
+     'plant.motor_inertia: hvsa_sim has no such parameter'),
+])
+def test_an_override_the_node_does_not_have_is_refused_before_it_starts(
+        ros_context, tmp_path, module: str, args: list[str], text: str) -> None:
+    import subprocess
+    import sys
+
+    params = [a for arg in args for a in ('-p', arg)]
+    proc = subprocess.run([sys.executable, '-m', module, '--ros-args', *params],
+                          env=ros_context.env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert text in proc.stderr and 'Traceback' not in proc.stderr, proc.stderr
+
+
+def test_an_override_of_another_kind_is_named_in_a_warning_and_the_node_runs(
+        ros_context, tmp_path) -> None:
+    with ros_process('hvsa_control.controller_node', '--ros-args', '-p',
+                     'scenario:=lwr_joint2_fj_pd', '-p', 'recorder_topics:=[a]',
+                     env=ros_context.env(), log_path=tmp_path / 'controller.log') as proc:
+        proc.wait_for_log(r"ignoring parameter\(s\) \['recorder_topics'\]", timeout=20)
+        assert proc.returncode is None
+        assert proc.stop() == 0
