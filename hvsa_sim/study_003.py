@@ -31,6 +31,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from hvsa_control.errors import HvsaError
+from hvsa_control.moves import RECTANGULAR_VELOCITY
 from hvsa_sim.studies import p003_fig4, p003_stiffness, p003_tracking
 from hvsa_sim.studies.p003_fig4 import Fig4Result, FrictionResult
 from hvsa_sim.studies.p003_stiffness import StiffnessResult
@@ -481,7 +482,8 @@ def report_markdown(fig4: Fig4Result, fig4_c4: Fig4Result | None, friction: Fric
     lines = ['## Paper 003: torque feedback, joint impedance and tracking (offline)', '']
     if quick:
         lines += ['*Quick run: shortened simulations, no dt-halving check.*', '']
-    lines += [f'### Sec. 5, Fig. 4 / Table 1: LWR III joint 2 ({fig4.profile} velocity move)', '',
+    shape = fig4.profile.replace('_', '-')
+    lines += [f'### Sec. 5, Fig. 4 / Table 1: LWR III joint 2 ({shape} move)', '',
               f'Joint: m22 = {fig4.link_inertia:g} kg m^2, b = {fig4.motor_inertia:g} kg m^2, '
               f'k = {fig4.stiffness:g} N m/rad, d = {fig4.damping:g} N m s/rad, no gravity. '
               f'Move: {float(move.delta[0]):g} rad in {move.duration:g} s from t = {move.t0:g} s '
@@ -564,7 +566,7 @@ def run_study_003(out: Path, quick: bool = False,
     out.mkdir(parents=True, exist_ok=True)
     after = p003_fig4.FIT_WINDOW + 0.1 if quick else p003_fig4.AFTER
     log('[1/3] paper 003 Sec. 5, Fig. 4 / Table 1 on lwr_joint2')
-    fig4 = p003_fig4.run_fig4('rectangular', after=after)
+    fig4 = p003_fig4.run_fig4(RECTANGULAR_VELOCITY, after=after)
     fig4_c4 = None if quick else p003_fig4.run_fig4('c4', after=after)
     friction = p003_fig4.run_friction()
     lap('Fig. 4')
@@ -581,7 +583,7 @@ def run_study_003(out: Path, quick: bool = False,
     items: list[Convergence] = []
     if not quick:
         log('      dt-halving check')
-        fine = p003_fig4.run_fig4('rectangular', dt=fig4.dt / 2, after=after)
+        fine = p003_fig4.run_fig4(RECTANGULAR_VELOCITY, dt=fig4.dt / 2, after=after)
         items.append(convergence('Fig. 4 (lwr_joint2)', p003_fig4.printed_numbers(fig4),
                                  p003_fig4.printed_numbers(fine), fig4.dt, DIGITS))
         fine_stiffness = p003_stiffness.run_stiffness(configurations[:1], (0,),

@@ -12,11 +12,11 @@ import pytest
 from hvsa_control.laws.base import MeasuredState
 from hvsa_control.laws.fj_tracking import TrackingFeedForward, TrackingGains
 from hvsa_control.model import load_robot
+from hvsa_control.moves import C4Move, make_move, RectangularVelocityMove
 from hvsa_sim import study_003
 from hvsa_sim.fj_plant import FlexibleJointPlant
 from hvsa_sim.fj_run import constant_reference
 from hvsa_sim.studies import p003_fig4
-from hvsa_sim.studies.moves import C4Move, make_move, RectangularVelocityMove
 from hvsa_sim.studies.p003_fig4 import MotorPDTracking, TABLE1
 from hvsa_sim.studies.signals import (closed_loop_matrix, expm, matrix_pencil,
                                       oscillation_estimate, significant_change,
@@ -144,7 +144,7 @@ def test_motor_pd_tracking_is_eq_4_without_torque_feedback() -> None:
 
 
 def test_rectangular_and_c4_moves() -> None:
-    rect = make_move('rectangular', 0.1, 1.0, np.array([0.2, -0.1]), np.array([0.5, 1.0]))
+    rect = make_move('rectangular_velocity', 0.1, 1.0, np.array([0.2, -0.1]), np.array([0.5, 1.0]))
     assert isinstance(rect, RectangularVelocityMove)
     np.testing.assert_allclose(rect.evaluate(0.05)[0], [0.2, -0.1])
     inside = rect.evaluate(0.6)

@@ -16,7 +16,7 @@ The state feedback is "the controller defined by (19), (8)": the tracking law
 :class:`~hvsa_control.laws.fj_tracking.TrackingFeedForward` with Table 1's eq. (4) gains. The
 PDs are the same structure with B_theta = B (K_T = K_S = 0, "using only the position and
 velocity feedback"): :class:`MotorPDTracking`. On the rectangular-velocity move of the paper
-(:class:`~hvsa_sim.studies.moves.RectangularVelocityMove`: acceleration and higher
+(:class:`~hvsa_control.moves.RectangularVelocityMove`: acceleration and higher
 derivatives omitted) and without gravity, eqs. (16)-(18) reduce for all three to
 ``theta_des = q_d``, ``theta_des' = q_d'``, ``u_ff = 0``.
 
@@ -53,10 +53,10 @@ from hvsa_control.laws.fj_common import (check_reference, FeedbackGains, joint_v
                                          shaping_from_feedback, ShapingGains, stack)
 from hvsa_control.laws.fj_tracking import TrackingFeedForward, TrackingGains
 from hvsa_control.model import flexible_joint_robot, FlexibleJointRobot, load_robot
+from hvsa_control.moves import C4Move, make_move, RECTANGULAR_VELOCITY, RectangularVelocityMove
 from hvsa_control.trajectories import Reference
 from hvsa_sim.fj_plant import FlexibleJointPlant
 from hvsa_sim.fj_run import constant_reference, run_closed_loop
-from hvsa_sim.studies.moves import C4Move, make_move, RectangularVelocityMove
 from hvsa_sim.studies.signals import (closed_loop_matrix, matrix_pencil, ModalFit, Mode,
                                       nearest, oscillation_estimate, OscillationEstimate)
 
@@ -286,7 +286,7 @@ class Fig4Result:
     """The three controllers of Table 1 on one move.
 
     Attributes:
-        profile: ``rectangular`` (the paper's) or ``c4``.
+        profile: ``rectangular_velocity`` (the paper's) or ``c4``.
         move: the reference move.
         runs: one per Table 1 row, in table order.
         link_inertia, motor_inertia, stiffness, damping: the joint (kg m^2, kg m^2, N m/rad,
@@ -363,13 +363,13 @@ def static_push(robot: FlexibleJointRobot, row: Table1Row, at: float) -> tuple[f
     return PUSH / (q_end - at), motion
 
 
-def run_fig4(profile: str = 'rectangular', control_period: float = CONTROL_PERIOD,
+def run_fig4(profile: str = RECTANGULAR_VELOCITY, control_period: float = CONTROL_PERIOD,
              dt: float = DT, after: float = AFTER, rows: Sequence[Table1Row] = TABLE1,
              robot: FlexibleJointRobot | None = None) -> Fig4Result:
     """Run Table 1's controllers on the move of the given profile; compute the metrics.
 
     Args:
-        profile: ``rectangular`` (paper, Sec. 5) or ``c4``.
+        profile: ``rectangular_velocity`` (paper, Sec. 5) or ``c4``.
         control_period: s. dt: RK4 step, s (control_period a whole multiple of it).
         after: simulated time after the move end, s (>= FIT_WINDOW).
         rows: the Table 1 rows to run.

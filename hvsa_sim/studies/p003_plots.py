@@ -41,7 +41,7 @@ def plot_fig4(result: Fig4Result, path: Path | str) -> Path:
     axes[0, 0].set_ylabel('q - q_d (mrad)')
     axes[1, 0].set_ylabel('spring torque tau (N m)')
     axes[2, 0].set_ylabel('motor torque tau_m (N m)')
-    fig.suptitle(f'Paper 003, Sec. 5: LWR III joint 2, {result.profile} move of '
+    fig.suptitle(f'Paper 003, Sec. 5: LWR III joint 2, {result.profile.replace("_", "-")} move of '
                  f'{float(result.move.delta[0]):g} rad in {result.move.duration:g} s '
                  f'(shaded); control {1e3 * result.control_period:g} ms')
     fig.tight_layout()
