@@ -100,6 +100,9 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
+        options = [option for option in args if option is not type(None)]
+        if len(options) == 1:  # Optional: keep the inner error's key (a nested field's name)
+            return _convert(options[0], value, path)
         errors = []
         for option in args:
             if option is type(None):
