@@ -23,6 +23,7 @@ from hvsa_control.elastic import ControllerModel, ElasticJointModel
 from hvsa_control.errors import InputError
 from hvsa_control.laws.base import Command, Law, MeasuredState
 from hvsa_control.limits import decaying_hold, InputLimits, OutputLimiter, OutputLimits
+from hvsa_control.moves import DEFAULT_PROFILE
 from hvsa_control.reference import ReferenceGenerator, Waypoint
 from hvsa_control.trajectories import Reference
 
@@ -103,10 +104,12 @@ class Controller:
 
     def plan_trajectory(self, base: ReferenceGenerator, now: float, start: float,
                         names: Sequence[str], waypoints: Sequence[Waypoint],
-                        prune_before: float | None = None) -> ReferenceGenerator:
+                        prune_before: float | None = None,
+                        profile: str = DEFAULT_PROFILE) -> ReferenceGenerator:
         """``base`` with a trajectory from ``max(start, now)`` (s) through the waypoints.
 
         Waypoint vectors are given in the order of ``names`` and reordered to the model's.
+        ``profile`` is one of :data:`hvsa_control.moves.PROFILES`.
 
         Raises:
             InputError: naming the value and the bound it breaks; ``base`` is unchanged.
@@ -117,7 +120,7 @@ class Controller:
                             _pick_optional(w.velocity, order),
                             _pick_optional(w.acceleration, order)) for w in waypoints]
         new = base.copy(prune_before)
-        new.set_trajectory(max(start, now), ordered, check_from=now)
+        new.set_trajectory(max(start, now), ordered, check_from=now, profile=profile)
         return new
 
     def plan_pretension(self, base: ReferenceGenerator, now: float, value: Sequence[float],
@@ -155,11 +158,12 @@ class Controller:
     # -- applying at once (offline) ------------------------------------------------------
 
     def set_trajectory(self, now: float, start: float, names: Sequence[str],
-                       waypoints: Sequence[Waypoint]) -> None:
+                       waypoints: Sequence[Waypoint],
+                       profile: str = DEFAULT_PROFILE) -> None:
         """A trajectory starting at ``max(start, now)`` (s) through the waypoints."""
         def action() -> None:
             self.reference = self.plan_trajectory(self.reference, now, start, names,
-                                                  waypoints)
+                                                  waypoints, profile=profile)
         self._apply('trajectory', action)
 
     def set_pretension(self, now: float, value: Sequence[float],

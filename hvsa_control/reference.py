@@ -13,7 +13,14 @@ trajectory starts from the reference's current value *and derivatives* at its st
 (blending without a jump); waypoints without velocities get Catmull-Rom-like velocities
 (zero at a local extremum and at the end), accelerations default to zero, and jerk and snap
 are zero at every waypoint. A single waypoint with zero velocity gives the rest-to-rest move of
-:func:`hvsa_control.trajectories.smoothstep9`.
+:func:`hvsa_control.trajectories.smoothstep9`. Given velocities and accelerations are met at
+their waypoint's time. This is the ``c4`` profile of :mod:`hvsa_control.moves`.
+
+The ``rectangular_velocity`` profile (paper 003, Sec. 5) instead goes from point to point at
+constant velocity: each segment is a :class:`~hvsa_control.moves.RectangularVelocityMove` that
+leaves from the current reference *position* (its velocity jumps, by design), with acceleration,
+jerk and snap zero. Its points carry positions only. At the start instant the velocity is still
+zero (the move's convention); at the instant of a later point it is the new segment's.
 """
 
 from __future__ import annotations
@@ -27,7 +34,9 @@ import numpy as np
 
 from hvsa_control.antagonistic import AntagonisticJointModel
 from hvsa_control.elastic import ControllerModel
-from hvsa_control.errors import InputError
+from hvsa_control.errors import ConfigError, InputError
+from hvsa_control.moves import check_profile, DEFAULT_PROFILE, RECTANGULAR_VELOCITY
+from hvsa_control.moves import RectangularVelocityMove
 from hvsa_control.trajectories import Channel, MOVE_ORDER, Reference, Values
 
 FloatArray = np.ndarray
@@ -116,6 +125,49 @@ class _Segment:
 _POWERS = np.arange(_COEFFS, dtype=float)
 
 
+class _RampSegment:
+    """Constant velocity from one position to the next on [t0, t1] (``rectangular_velocity``).
+
+    Immutable like :class:`_Segment`; the values come from a
+    :class:`~hvsa_control.moves.RectangularVelocityMove`. At the instant ``t0`` the move has
+    not begun (velocity zero, as in paper 003's move) unless the segment ``follows`` another
+    ramp: at an interior point the next rectangle has begun, so a control instant that falls on
+    it sees the new velocity, not a spurious zero.
+    """
+
+    __slots__ = ('t0', 't1', 'end', 'follows', '_move')
+
+    def __init__(self, t0: float, t1: float, start: FloatArray, end: FloatArray,
+                 follows: bool) -> None:
+        # start, end: positions, rad per joint.
+        self.t0 = t0
+        self.t1 = t1
+        self.follows = follows
+        self.end = np.zeros((MOVE_ORDER + 1, end.size))
+        self.end[0] = end
+        self._move = RectangularVelocityMove(t0, t1 - t0, start, end - start)
+
+    def truncated(self, t1: float) -> _RampSegment:
+        copy = _RampSegment.__new__(_RampSegment)
+        copy.t0, copy.t1, copy.end, copy.follows, copy._move = (
+            self.t0, t1, self.end, self.follows, self._move)
+        return copy
+
+    def evaluate(self, t: float, out: FloatArray) -> None:
+        self._move.evaluate(t, out)
+        if self.follows and t == self.t0:
+            out[1] = self._move.velocity
+
+    def evaluate_many(self, t: FloatArray) -> FloatArray:
+        out = self._move.evaluate_many(t)
+        if self.follows:
+            out[1][:, t == self.t0] = self._move.velocity[:, None]
+        return out
+
+
+_Piece = _Segment | _RampSegment
+
+
 class LinkTrajectory:
     """Desired link position and four derivatives from waypoint commands.
 
@@ -125,7 +177,7 @@ class LinkTrajectory:
 
     def __init__(self, initial: FloatArray) -> None:
         self.n = int(np.asarray(initial).size)
-        self._segments: list[_Segment] = []
+        self._segments: list[_Piece] = []
         self._starts: list[float] = []
         self._initial = np.zeros((MOVE_ORDER + 1, self.n))
         self._initial[0] = initial
@@ -207,44 +259,75 @@ class LinkTrajectory:
             self._segments = self._segments[keep:]
             self._starts = self._starts[keep:]
 
-    def set(self, start: float, waypoints: Sequence[Waypoint]) -> None:
+    def set(self, start: float, waypoints: Sequence[Waypoint],
+            profile: str = DEFAULT_PROFILE) -> None:
         """Replace the trajectory from ``start`` (s) on with one through ``waypoints``.
 
-        The new trajectory leaves from the current reference at ``start`` with all its
-        derivatives, so the reference stays C^4 through the change.
+        With the ``c4`` profile the new trajectory leaves from the current reference at
+        ``start`` with all its derivatives, so the reference stays C^4 through the change;
+        with ``rectangular_velocity`` it leaves from the current position (see the module).
 
         Raises:
-            InputError: empty, non-finite, wrongly sized, non-increasing, or not ending at
-                rest; nothing changes then.
+            InputError: empty, non-finite, wrongly sized, non-increasing, not ending at rest,
+                an unknown profile, or velocities / accelerations for
+                ``rectangular_velocity``; nothing changes then.
         """
         validate_waypoints(waypoints, self.n)
+        try:
+            check_profile('profile', profile)
+        except ConfigError as exc:
+            raise InputError(f'trajectory {exc}') from None
         first = self.evaluate(start, np.zeros((MOVE_ORDER + 1, self.n)))
         knot_times = [start] + [start + w.time for w in waypoints]
+        for i in range(len(waypoints)):
+            if not knot_times[i + 1] > knot_times[i]:
+                raise InputError(f'point {i}: time_from_start {waypoints[i].time} s is too '
+                                 f'short to be told apart from t = {knot_times[i]} s')
         positions = [first[0]] + [np.asarray(w.position, dtype=float) for w in waypoints]
-        states = [first]
-        for i, w in enumerate(waypoints, 1):
-            state = np.zeros((MOVE_ORDER + 1, self.n))
-            state[0] = positions[i]
-            if w.velocity is not None:
-                state[1] = w.velocity
-            elif i < len(waypoints):
-                state[1] = _chosen_velocity(positions[i - 1:i + 2], knot_times[i - 1:i + 2])
-            if w.acceleration is not None:
-                state[2] = w.acceleration
-            states.append(state)
+        segments: list[_Piece]
+        if profile == RECTANGULAR_VELOCITY:
+            _check_positions_only(waypoints)
+            segments = [_RampSegment(knot_times[i], knot_times[i + 1], positions[i],
+                                     positions[i + 1], i > 0) for i in range(len(waypoints))]
+        else:
+            states = [first]
+            for i, w in enumerate(waypoints, 1):
+                state = np.zeros((MOVE_ORDER + 1, self.n))
+                state[0] = positions[i]
+                if w.velocity is not None:
+                    state[1] = w.velocity
+                elif i < len(waypoints):
+                    state[1] = _chosen_velocity(positions[i - 1:i + 2],
+                                                knot_times[i - 1:i + 2])
+                if w.acceleration is not None:
+                    state[2] = w.acceleration
+                states.append(state)
+            segments = [_Segment(knot_times[i], knot_times[i + 1], states[i], states[i + 1])
+                        for i in range(len(waypoints))]
         kept = self._segments[:bisect.bisect_left(self._starts, start)]
         if kept and kept[-1].t1 > start:
             kept[-1] = kept[-1].truncated(start)  # the running one ends where the new begins
-        kept += [_Segment(knot_times[i], knot_times[i + 1], states[i], states[i + 1])
-                 for i in range(len(waypoints))]
+        kept += segments
         self._segments = kept
         self._starts = [s.t0 for s in kept]
         self._rest = np.zeros((MOVE_ORDER + 1, self.n))
-        self._rest[0] = states[-1][0]
+        self._rest[0] = positions[-1]
 
-    def move_to(self, start: float, duration: float, goal: Sequence[float]) -> None:
+    def move_to(self, start: float, duration: float, goal: Sequence[float],
+                profile: str = DEFAULT_PROFILE) -> None:
         """Rest-to-rest move to ``goal`` (rad) over ``duration`` seconds from ``start``."""
-        self.set(start, [Waypoint(duration, np.asarray(goal, dtype=float))])
+        self.set(start, [Waypoint(duration, np.asarray(goal, dtype=float))], profile)
+
+
+def _check_positions_only(waypoints: Sequence[Waypoint]) -> None:
+    """Refuse velocities or accelerations in a ``rectangular_velocity`` trajectory."""
+    for i, w in enumerate(waypoints):
+        for name in ('velocity', 'acceleration'):
+            if getattr(w, name) is not None:
+                raise InputError(
+                    f'point {i}: a {RECTANGULAR_VELOCITY} trajectory takes positions only, got '
+                    f'a {name}; each segment moves at its position change over its duration '
+                    '(leave velocities and accelerations out, or use the c4 profile)')
 
 
 def _chosen_velocity(p: Sequence[FloatArray], t: Sequence[float]) -> FloatArray:
@@ -357,12 +440,13 @@ class ReferenceGenerator:
         return ref
 
     def set_trajectory(self, start: float, waypoints: Sequence[Waypoint],
-                       check_from: float | None = None) -> None:
+                       check_from: float | None = None,
+                       profile: str = DEFAULT_PROFILE) -> None:
         """Replace the link trajectory from ``start`` (s); see :meth:`LinkTrajectory.set`."""
         saved = self.link
         self.link = saved.copy()
         try:
-            self.link.set(start, waypoints)
+            self.link.set(start, waypoints, profile)
             self.check_tendons_pull(check_from if check_from is not None else start)
         except InputError:
             self.link = saved

@@ -15,6 +15,9 @@ Example (``config/scenarios/antagonistic_ii.yaml``)::
       - {at: 0.0, pretension: {value: [7.0710678118654755], ramp: 1.0}}
       - {at: 2.0, trajectory: {goal: [0.2], duration: 0.5}}
       - {at: 4.0, external_torque: {value: [1.0], time_constant: 0.01}}
+
+A trajectory event may name its shape, ``profile: c4`` (the default) or
+``profile: rectangular_velocity`` (:mod:`hvsa_control.moves`).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from hvsa_control.laws.fj_common import RobotGains
 from hvsa_control.model.errors import JointMismatchError
 from hvsa_control.model.robot import FlexibleJointRobot, load_robot
 from hvsa_control.model.transmission import TendonTransmission
+from hvsa_control.moves import check_profile, DEFAULT_PROFILE
 from hvsa_control.reference import Waypoint
 from hvsa_control.yamlio import load_yaml_file
 
@@ -231,8 +235,15 @@ class PretensionEvent:
 
 @dataclass(frozen=True)
 class TrajectoryEvent:
+    """A rest-to-rest move of the link reference; ``profile`` is its shape
+    (:mod:`hvsa_control.moves`): ``c4`` or ``rectangular_velocity`` (paper 003, Sec. 5)."""
+
     goal: tuple[float, ...]   # rad, desired link position at the end
-    duration: float           # s, length of the C^4 rest-to-rest move
+    duration: float           # s, length of the move
+    profile: str = DEFAULT_PROFILE  # shape of the move, one of hvsa_control.moves.PROFILES
+
+    def __post_init__(self) -> None:
+        check_profile('profile', self.profile)
 
 
 @dataclass(frozen=True)
@@ -436,7 +447,8 @@ class Scenario:
                                               event.pretension.ramp)
                 elif event.trajectory is not None:
                     controller.set_trajectory(at, at, names, [Waypoint(
-                        event.trajectory.duration, np.array(event.trajectory.goal))])
+                        event.trajectory.duration, np.array(event.trajectory.goal))],
+                        event.trajectory.profile)
                 elif event.external_torque is not None:
                     controller.set_external_torque(at, at, names, event.external_torque.value,
                                                    event.external_torque.time_constant)

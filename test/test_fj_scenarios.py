@@ -19,6 +19,7 @@ from hvsa_control import topics
 from hvsa_control.analysis import compute_metrics
 from hvsa_control.bagio import read_bag
 from hvsa_control.laws.fj_common import StateFeedbackGains
+from hvsa_control.laws.fj_pd import MotorPDGravityGains
 from hvsa_control.model import load_robot
 from hvsa_control.scenario import load_scenario, shipped_scenarios
 from hvsa_sim.build import build_simulator
@@ -205,3 +206,26 @@ def test_runtime_setpoints_the_robot_cannot_take_are_refused_and_the_last_valid_
     np.testing.assert_array_equal(controller.reference.evaluate(2.0).q[0], before)
     assert controller.counters.refused == {'pretension': 1, 'trajectory': 1,
                                            'external_torque': 1}
+
+
+def test_a_rectangular_velocity_event_runs_paper_003s_move_offline():
+    """The move of paper 003, Sec. 5 as a scenario event: the reference the run logs is the
+    ramp (velocity delta / duration, acceleration zero), and the motor PD of eq. (10), which
+    damps the motor velocity only, lags it at constant velocity v by D_theta v / K_theta
+    (gravity-free joint: at constant velocity the spring torque is zero, so is u)."""
+    event = {'at': 0.5, 'trajectory': {'goal': [0.5], 'duration': 1.0,
+                                       'profile': 'rectangular_velocity'}}
+    scenario = load_scenario('lwr_joint2_fj_pd', {'duration': 1.7, 'timeline': [event]})
+    log = simulate(scenario)
+    assert log.fault is None
+    v = 0.5 / 1.0
+    inside = (log.t > 0.5) & (log.t < 1.5)
+    np.testing.assert_allclose(log.reference[inside, 0, 0], v * (log.t[inside] - 0.5),
+                               atol=1e-12)
+    np.testing.assert_array_equal(log.reference[inside, 1, 0], v)
+    assert not log.reference[:, 2].any()
+    np.testing.assert_array_equal(log.reference[log.t >= 1.5, 0, 0], 0.5)
+    gains = MotorPDGravityGains()
+    late = (log.t >= 1.2) & (log.t < 1.5)
+    lag = log.reference[late, 0, 0] - log.state[late, 0]
+    np.testing.assert_allclose(lag, float(gains.d_theta) * v / float(gains.k_theta), rtol=1e-3)

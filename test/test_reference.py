@@ -1,12 +1,14 @@
 """Reference generator: C4 trajectories through waypoints, blending, refused commands."""
 
 import math
+import re
 
 import numpy as np
 import pytest
 
 from hvsa_control.antagonistic import AntagonisticJointModel
 from hvsa_control.errors import InputError
+from hvsa_control.moves import PROFILES
 from hvsa_control.reference import LinkTrajectory, ReferenceGenerator, Waypoint
 from hvsa_control.trajectories import Channel, MOVE_ORDER
 
@@ -59,9 +61,10 @@ def test_a_new_trajectory_blends_without_a_jump():
     assert traj.evaluate(2.0, np.zeros((MOVE_ORDER + 1, 1)))[0, 0] == pytest.approx(-0.5)
 
 
-def test_vectorised_link_evaluation_matches_the_scalar_one():
+@pytest.mark.parametrize('profile', PROFILES)
+def test_vectorised_link_evaluation_matches_the_scalar_one(profile):
     traj = LinkTrajectory(np.array([0.0]))
-    traj.set(1.0, [Waypoint(0.5, np.array([0.1])), Waypoint(1.5, np.array([0.3]))])
+    traj.set(1.0, [Waypoint(0.5, np.array([0.1])), Waypoint(1.5, np.array([0.3]))], profile)
     times = np.linspace(0.0, 3.0, 301)
     many = traj.evaluate_many(times)
     for i, t in enumerate(times):
@@ -94,3 +97,58 @@ def test_a_motion_the_pretension_cannot_carry_is_refused_and_the_old_one_stays()
     with pytest.raises(InputError, match='would push'):
         gen.set_pretension(1.1, 0.1, [0.0])  # would leave the running motion unsupported
     assert gen.evaluate(3.0).pretension[0, 0] == pytest.approx(5 * math.sqrt(2))
+
+
+# -- the rectangular_velocity profile (paper 003, Sec. 5) -------------------------------------
+
+
+def test_a_rectangular_velocity_trajectory_goes_from_point_to_point_at_constant_velocity():
+    """Closed form: between knots the position is the straight line through the two points,
+    the velocity its slope, and acceleration, jerk and snap are zero (the paper omits them)."""
+    start = np.array([0.1, -0.2, 0.0])
+    traj = LinkTrajectory(start)
+    points = [np.array([0.3, -0.2, 0.5]), np.array([0.2, 0.4, 0.5])]
+    traj.set(1.0, [Waypoint(0.5, points[0]), Waypoint(2.0, points[1])], 'rectangular_velocity')
+    knots, positions = [1.0, 1.5, 3.0], [start] + points
+    out = np.zeros((MOVE_ORDER + 1, 3))
+    for t in np.linspace(0.0, 4.0, 401):
+        ref = traj.evaluate(t, out)
+        assert not ref[2:].any()
+        if t <= knots[0] or t >= knots[-1]:
+            np.testing.assert_array_equal(ref[1], 0.0)
+            np.testing.assert_allclose(ref[0], start if t <= knots[0] else points[-1],
+                                       atol=1e-15)
+            continue
+        i = int(np.searchsorted(knots, t, side='right')) - 1
+        slope = (positions[i + 1] - positions[i]) / (knots[i + 1] - knots[i])
+        np.testing.assert_allclose(ref[1], slope, rtol=1e-12)
+        np.testing.assert_allclose(ref[0], positions[i] + slope * (t - knots[i]), atol=1e-12)
+
+
+def test_a_rectangular_velocity_move_leaves_from_the_current_position_of_a_running_move():
+    traj = LinkTrajectory(np.array([0.0]))
+    traj.move_to(0.0, 1.0, [1.0])
+    here = traj.evaluate(0.4, np.zeros((MOVE_ORDER + 1, 1))).copy()
+    traj.move_to(0.4, 0.5, [-0.5], 'rectangular_velocity')
+    after = traj.evaluate(0.4 + 1e-9, np.zeros((MOVE_ORDER + 1, 1)))
+    assert after[0, 0] == pytest.approx(here[0, 0], abs=1e-8)  # no jump in position
+    assert after[1, 0] == pytest.approx((-0.5 - here[0, 0]) / 0.5)  # the velocity jumps
+
+
+@pytest.mark.parametrize('points,profile,text', [
+    ([Waypoint(0.5, np.array([0.1]), np.array([0.2])), Waypoint(1.0, np.array([0.2]))],
+     'rectangular_velocity', 'point 0: a rectangular_velocity trajectory takes positions only'),
+    ([Waypoint(0.5, np.array([0.1]), None, np.array([0.0]))],
+     'rectangular_velocity', 'takes positions only, got a acceleration'),
+    ([Waypoint(0.5, np.array([0.1]))], 'sawtooth',
+     "unknown profile 'sawtooth'; allowed: c4, rectangular_velocity"),
+])
+def test_a_trajectory_its_profile_cannot_take_is_refused_and_changes_nothing(
+        points, profile, text):
+    gen = ReferenceGenerator(model(), np.zeros(1))
+    gen.set_pretension(0.0, 0.5, [5 * math.sqrt(2)])
+    gen.set_trajectory(1.0, [Waypoint(0.5, np.array([0.05]))])
+    before = gen.link.evaluate_many(np.linspace(0.0, 3.0, 61))
+    with pytest.raises(InputError, match=re.escape(text)):
+        gen.set_trajectory(1.2, points, profile=profile)
+    np.testing.assert_array_equal(gen.link.evaluate_many(np.linspace(0.0, 3.0, 61)), before)

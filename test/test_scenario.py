@@ -62,6 +62,10 @@ BAD = [
     ({'timeline': [{'at': 1.0, 'trajectory': {'goal': [0.2, 0.1], 'duration': 1.0}}]},
      'timeline[0].trajectory', 'needs 1'),
     ({'timeline': [{'at': 1.0}]}, 'timeline[0].at', 'exactly one'),
+    ({'timeline': [{'at': 1.0, 'trajectory': {'goal': [0.2], 'duration': 1.0,
+                                              'profile': 'sawtooth'}}]},
+     'timeline[0].trajectory.profile', "unknown profile 'sawtooth'; allowed: c4, "
+     'rectangular_velocity'),
     # No pretension but a fast move: the reference needs a pushing tendon.
     ({'timeline': [{'at': 1.0, 'trajectory': {'goal': [0.2], 'duration': 0.5}}]}, 'timeline',
      'would push'),
@@ -195,3 +199,27 @@ def test_a_robot_file_with_non_physical_parameters_is_refused_naming_the_value(t
     path.write_text(yaml.safe_dump(robot))
     with pytest.raises(ConfigError, match='missing.urdf'):
         load_scenario('antagonistic_ii', {'plant.robot': str(path)})
+
+
+@pytest.mark.parametrize('name', sorted(shipped_scenarios()))
+def test_a_trajectory_event_without_a_profile_is_the_c4_move(name):
+    """Shipped scenarios name no profile: their references are those of profile c4, bit for
+    bit, and differ from the rectangular-velocity move over the same interval."""
+    scenario = load_scenario(name)
+    events = [e.trajectory for e in scenario.timeline if e.trajectory is not None]
+    assert events and all(e.profile == 'c4' for e in events)
+    data = scenario.to_mapping()
+    times = np.linspace(0.0, scenario.duration, 2001)
+
+    def link(profile: str | None) -> np.ndarray:
+        for event in data['timeline']:
+            if 'trajectory' in event:
+                event['trajectory'].pop('profile', None)
+                if profile is not None:
+                    event['trajectory']['profile'] = profile
+        return scenario_from_mapping(data).build_controller().reference.link.evaluate_many(
+            times)
+
+    default = link(None)
+    np.testing.assert_array_equal(default, link('c4'))
+    assert np.abs(default - link('rectangular_velocity'))[1].max() > 0.01
