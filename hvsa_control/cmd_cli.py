@@ -5,6 +5,7 @@ Subcommands (topics relative to ``--namespace``, default ``/hvsa``; QoS ``SETPOI
 
     hvsa_cmd trajectory --to 0.2 --duration 0.5 [--start T]      # trajectory
     hvsa_cmd trajectory --waypoints "0.5:0.1 1.0:0.2 2.0:0.0"     # several points
+    hvsa_cmd trajectory --to 0.5 --duration 1 --profile rectangular_velocity
     hvsa_cmd pretension 7.07 [--ramp 1.0]                          # pretension
     hvsa_cmd torque 1.0 [--time-constant 0.01] [--at 4.0]          # external_torque
     hvsa_cmd play antagonistic_ii [--lead 0.01]                    # a scenario's timeline
@@ -12,9 +13,10 @@ Subcommands (topics relative to ``--namespace``, default ``/hvsa``; QoS ``SETPOI
 Each command waits (``--wait`` s) until the node that acts on the message subscribes the topic
 (the controller; for ``torque`` the simulator or the controller; ``--also-wait-for NODE`` adds
 more, e.g. a recorder), sets the parameters the nodes read on arrival (``--ramp`` ->
-``pretension_ramp_time``, ``--time-constant`` -> ``external_torque_time_constant``) through their
-parameter services, publishes, and waits until every matched subscriber acknowledged the message
-(with Fast DDS its own writers get a 20 ms heartbeat for that, see :func:`fast_ack_profile`). It
+``pretension_ramp_time``, ``--time-constant`` -> ``external_torque_time_constant``, ``--profile``
+-> ``trajectory_profile``; ``play`` sets them from the scenario's events) through their parameter
+services, publishes, and waits until every matched subscriber acknowledged the message (with
+Fast DDS its own writers get a 20 ms heartbeat for that, see :func:`fast_ack_profile`). It
 prints one line per message and per parameter. The argument checks and the ``play`` plan are pure
 code in :mod:`hvsa_control.cmd_plan`.
 
@@ -59,8 +61,10 @@ from hvsa_control.cmd_plan import goal_trajectory, MAX_TIME_LIMIT, number, PlanS
 from hvsa_control.cmd_plan import PlayPlan
 from hvsa_control.cmd_plan import pretension_command, PRETENSION_RAMP, PretensionCommand
 from hvsa_control.cmd_plan import Setpoint, shown, SIM_NODE, torque_command, TORQUE_TIME_CONSTANT
-from hvsa_control.cmd_plan import TorqueCommand, TrajectoryCommand, waypoint_trajectory
+from hvsa_control.cmd_plan import TorqueCommand, TRAJECTORY_PROFILE, TrajectoryCommand
+from hvsa_control.cmd_plan import waypoint_trajectory
 from hvsa_control.errors import HvsaError
+from hvsa_control.moves import PROFILES
 from hvsa_control.ros_io import joint_state, SETPOINT, stamp
 
 if TYPE_CHECKING:
@@ -158,8 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser('trajectory', parents=[common], help='send a link trajectory',
                        description='Publish a trajectory_msgs/JointTrajectory on trajectory. '
-                       'Points carry positions only: the controller makes a C^4 move that '
-                       'ends at rest.')
+                       'Points carry positions only: the controller makes a move that ends at '
+                       'rest, C^4 or with rectangular velocity (--profile).')
     p.add_argument('--to', nargs='+', action='extend', metavar='RAD',
                    help='goal position, one per joint (repeat --to or give several values)')
     p.add_argument('--duration', metavar='S', help='duration of the move to --to, s')
@@ -168,6 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
                    '"0.5:0.1 1.0:0.2 2.0:0.0"; instead of --to/--duration')
     p.add_argument('--start', default='0', metavar='T',
                    help='start time in simulated s, header.stamp (default 0: now)')
+    p.add_argument('--profile', metavar='NAME', help='first set the controller parameter '
+                   f'{TRAJECTORY_PROFILE} to this: {" or ".join(PROFILES)} (the shape of the '
+                   'move; rectangular_velocity: constant velocity between the points)')
 
     p = sub.add_parser('pretension', parents=[common], help='send a pretension w_n',
                        description='Publish a std_msgs/Float64MultiArray on pretension: w_n in '
@@ -279,13 +286,13 @@ def parse_request(argv: Sequence[str]) -> Request:
             if args.to is not None or args.duration is not None:
                 raise BadArgument('--waypoints', 'give either --waypoints or --to with '
                                   '--duration, not both')
-            return Request(**common, setpoint=waypoint_trajectory(args.waypoints, args.start,
-                                                                  joints, max_time))
+            return Request(**common, setpoint=waypoint_trajectory(
+                args.waypoints, args.start, joints, max_time, args.profile))
         if args.to is None or args.duration is None:
             raise BadArgument('--to' if args.to is None else '--duration', 'a move needs '
                               '--to (rad, one per joint) and --duration (s), or --waypoints')
         return Request(**common, setpoint=goal_trajectory(args.to, args.duration, args.start,
-                                                          joints, max_time))
+                                                          joints, max_time, args.profile))
     if args.command == 'pretension':
         n_pretension = scenario.plant.model().n_pretension
         return Request(**common, setpoint=pretension_command(args.value, n_pretension,
@@ -352,8 +359,9 @@ def describe(command: Setpoint) -> str:
     if isinstance(command, TrajectoryCommand):
         points = ', '.join(f'{_s(p.time_ns)} s: {list(p.positions)} rad'
                            for p in command.points)
+        shape = '' if command.profile is None else f', profile {command.profile}'
         return (f'joints {list(command.joint_names)}, {len(command.points)} point(s) '
-                f'[{points}], start {_when(command.start_ns)}')
+                f'[{points}], start {_when(command.start_ns)}{shape}')
     if isinstance(command, PretensionCommand):
         return f'w_n = {list(command.values)} N m'
     return (f'tau_ext = {list(command.values)} N m on {list(command.joint_names)}, step '
@@ -395,7 +403,7 @@ class CommandNode(Node):
         self.request = request
         self.deadline = time.monotonic() + request.wait
         self.publishers_by_topic: dict[str, Publisher] = {}
-        self.last_set: dict[tuple[str, str], float] = {}
+        self.last_set: dict[tuple[str, str], float | str] = {}
         self.duplicates_noted: set[str] = set()
         from hvsa_control.ros_io import make_executor
         self.spinner = make_executor()
@@ -498,8 +506,9 @@ class CommandNode(Node):
 
     # -- parameters ----------------------------------------------------------------------
 
-    def set_parameter(self, node: str, name: str, value: float) -> None:
-        """Set a double parameter on ``node`` (absolute name) and check the node's answer.
+    def set_parameter(self, node: str, name: str, value: float | str) -> None:
+        """Set a double (s) or string parameter on ``node`` (absolute name) and check the
+        node's answer.
 
         Raises:
             GraphError: no parameter service within ``--wait`` s (at least 1 s), no answer, or
@@ -511,9 +520,12 @@ class CommandNode(Node):
             if not client.wait_for_service(timeout_sec=timeout):
                 raise GraphError(f'{node} offers no parameter service ({node}/set_parameters) '
                                  f'within {timeout:.1f} s; is it running?')
-            request = SetParameters.Request(parameters=[ParameterMsg(
-                name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                                double_value=float(value)))])
+            if isinstance(value, str):
+                typed = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+            else:
+                typed = ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                       double_value=float(value))
+            request = SetParameters.Request(parameters=[ParameterMsg(name=name, value=typed)])
             future = client.call_async(request)
             self.spinner.spin_until_future_complete(future, timeout_sec=PARAMETER_TIMEOUT)
             if not rclpy.ok(context=self.context):
@@ -528,8 +540,8 @@ class CommandNode(Node):
                                  f'{result.reason or "no reason given"}')
         finally:
             self.destroy_client(client)
-        self.last_set[(node, name)] = float(value)
-        _say(f'set {node} {name} = {value!r} s')
+        self.last_set[(node, name)] = value if isinstance(value, str) else float(value)
+        _say(f'set {node} {name} = {value!r}{"" if isinstance(value, str) else " s"}')
 
     # -- publishing ----------------------------------------------------------------------
 
@@ -609,6 +621,8 @@ def run_setpoint(node: CommandNode, command: Setpoint) -> int:
         node.wait_for(topic, [controller])
         if isinstance(command, PretensionCommand) and command.ramp is not None:
             node.set_parameter(controller, PRETENSION_RAMP, command.ramp)
+        if isinstance(command, TrajectoryCommand) and command.profile is not None:
+            node.set_parameter(controller, TRAJECTORY_PROFILE, command.profile)
     node.listen_for_refusals()
     refusals = len(node.refusals)
     node.send(command)

@@ -6,7 +6,8 @@ refused (exit 2) before ROS is touched.
 
 Notation (paper 000 and :mod:`hvsa_control.controller_node`):
 
-* ``q*``: desired link position, rad per joint (``trajectory``);
+* ``q*``: desired link position, rad per joint (``trajectory``), in the shape of
+  ``trajectory_profile`` (:mod:`hvsa_control.moves`);
 * ``w_n``: pretension, N m per null-space direction of the coupling P, i.e. n_tendons -
   n_joints values (one for the antagonistic joint); w_n >= 0 keeps the tendons pulling;
 * ``tau_ext``: external link torque, N m per joint (``external_torque``);
@@ -32,7 +33,8 @@ import numpy as np
 from hvsa_control import topics
 from hvsa_control.clock import NS_PER_S, seconds, STAMP_MAX_S
 from hvsa_control.controller import Controller
-from hvsa_control.errors import HvsaError, InputError
+from hvsa_control.errors import ConfigError, HvsaError, InputError
+from hvsa_control.moves import check_profile, DEFAULT_PROFILE
 from hvsa_control.reference import Waypoint
 
 if TYPE_CHECKING:
@@ -45,6 +47,9 @@ SIM_NODE: Final = topics.SIM_NODE
 #: Parameters hvsa_cmd sets before a setpoint that the nodes read on arrival.
 PRETENSION_RAMP: Final = 'pretension_ramp_time'
 TORQUE_TIME_CONSTANT: Final = 'external_torque_time_constant'
+#: The shape of the trajectories the controller receives (a JointTrajectory has no field for
+#: it): one of :data:`hvsa_control.moves.PROFILES`.
+TRAJECTORY_PROFILE: Final = 'trajectory_profile'
 #: s, the ranges the controller node declares for them (and the simulator for the time
 #: constant); a value outside would be refused by the node after hvsa_cmd started.
 PRETENSION_RAMP_RANGE: Final = (1e-3, 600.0)
@@ -163,6 +168,7 @@ class TrajectoryCommand:
     joint_names: tuple[str, ...]
     points: tuple[TrajectoryPoint, ...]
     start_ns: int                 # ns, header.stamp (0: now)
+    profile: str | None = None    # trajectory_profile to set first (None: leave it)
 
 
 @dataclass(frozen=True)
@@ -216,26 +222,39 @@ def _check_timing(argument: str, start_ns: int, times_ns: Sequence[int],
         previous = end
 
 
+def profile_argument(profile: str | None) -> str | None:
+    """``--profile``: None (leave the controller's) or one of
+    :data:`hvsa_control.moves.PROFILES`; BadArgument naming ``--profile`` otherwise."""
+    if profile is None:
+        return None
+    try:
+        return check_profile('--profile', profile)
+    except ConfigError as exc:
+        raise BadArgument(exc.key, exc.problem) from None
+
+
 def goal_trajectory(to: Sequence[float | str], duration: float | str, start: float | str,
                     joint_names: Sequence[str],
-                    max_time: float = DEFAULT_MAX_TIME) -> TrajectoryCommand:
+                    max_time: float = DEFAULT_MAX_TIME,
+                    profile: str | None = None) -> TrajectoryCommand:
     """A rest-to-rest move to ``to`` (rad) lasting ``duration`` (s), starting at ``start``.
 
     Raises:
-        BadArgument: naming ``--to``, ``--duration`` or ``--start`` (the move must end by
-            ``max_time``).
+        BadArgument: naming ``--to``, ``--duration``, ``--start`` (the move must end by
+            ``max_time``) or ``--profile``.
     """
     positions = _vector('--to', to, joint_names, 'joint', 'rad')
     time_ns = time_argument('--duration', duration, max_time, positive=True)
     start_ns = time_argument('--start', start, max_time)
     _check_timing('--duration', start_ns, [time_ns], max_time)
     return TrajectoryCommand(tuple(joint_names), (TrajectoryPoint(time_ns, positions),),
-                             start_ns)
+                             start_ns, profile_argument(profile))
 
 
 def waypoint_trajectory(tokens: Sequence[str], start: float | str,
                         joint_names: Sequence[str],
-                        max_time: float = DEFAULT_MAX_TIME) -> TrajectoryCommand:
+                        max_time: float = DEFAULT_MAX_TIME,
+                        profile: str | None = None) -> TrajectoryCommand:
     """Points from ``TIME:POS[,POS...]`` tokens (time_from_start in s, positions in rad).
 
     Tokens may also hold several whitespace-separated points (one quoted argument).
@@ -243,7 +262,7 @@ def waypoint_trajectory(tokens: Sequence[str], start: float | str,
     Raises:
         BadArgument: naming ``--waypoints`` (format, count per joint, finite values, strictly
             increasing times > 0, at most :data:`MAX_WAYPOINTS` points ending by
-            ``max_time``) or ``--start``.
+            ``max_time``), ``--start`` or ``--profile``.
     """
     start_ns = time_argument('--start', start, max_time)
     form = (f'TIME:POSITION[,POSITION...] with time_from_start in s and one position in rad '
@@ -266,7 +285,8 @@ def waypoint_trajectory(tokens: Sequence[str], start: float | str,
     if not points:
         raise BadArgument('--waypoints', f'give at least one point, as {form}')
     _check_timing('--waypoints', start_ns, [p.time_ns for p in points], max_time)
-    return TrajectoryCommand(tuple(joint_names), tuple(points), start_ns)
+    return TrajectoryCommand(tuple(joint_names), tuple(points), start_ns,
+                             profile_argument(profile))
 
 
 def pretension_command(values: Sequence[float | str], n_pretension: int,
@@ -318,7 +338,7 @@ class ParameterSetting:
 
     node: str
     name: str
-    value: float
+    value: float | str            # s for the ramp and time constant; a profile name
 
 
 @dataclass(frozen=True)
@@ -390,7 +410,8 @@ def _event_command(event: TimelineEvent, at_ns: int, joint_names: tuple[str, ...
     if event.trajectory is not None:
         traj = event.trajectory
         point = TrajectoryPoint(to_ns(traj.duration), tuple(float(v) for v in traj.goal))
-        return TrajectoryCommand(joint_names, (point,), at_ns), ()
+        return (TrajectoryCommand(joint_names, (point,), at_ns, traj.profile),
+                (ParameterSetting(CONTROLLER_NODE, TRAJECTORY_PROFILE, traj.profile),))
     if event.pretension is not None:
         pre = event.pretension
         return (PretensionCommand(tuple(float(v) for v in pre.value), pre.ramp),
@@ -489,10 +510,11 @@ def _apply(controller: Controller, command: Setpoint,
     """
     values = {p.name: p.value for p in parameters if p.node == CONTROLLER_NODE}
     if isinstance(command, PretensionCommand):
-        controller.set_pretension(0.0, command.values, values[PRETENSION_RAMP])
+        controller.set_pretension(0.0, command.values, float(values[PRETENSION_RAMP]))
     elif isinstance(command, TrajectoryCommand):
         controller.set_trajectory(0.0, seconds(command.start_ns), command.joint_names, [
-            Waypoint(seconds(p.time_ns), np.array(p.positions)) for p in command.points])
+            Waypoint(seconds(p.time_ns), np.array(p.positions)) for p in command.points],
+            str(values.get(TRAJECTORY_PROFILE, DEFAULT_PROFILE)))
     else:
         controller.set_external_torque(0.0, seconds(command.stamp_ns), command.joint_names,
-                                       command.values, values[TORQUE_TIME_CONSTANT])
+                                       command.values, float(values[TORQUE_TIME_CONSTANT]))

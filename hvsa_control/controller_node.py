@@ -10,8 +10,12 @@ Subscribes (relative names; QoS in :mod:`hvsa_control.ros_io`):
   is reported on ``controller/refusals`` (one message per burst, with a count);
 * ``trajectory`` (trajectory_msgs/JointTrajectory): desired link positions. header.stamp is the
   start (zero: now); points need positions, strictly increasing time_from_start,
-  optional velocities / accelerations, and must end at rest. The reference is a C^4 spline that
-  leaves from the current reference without a jump (:mod:`hvsa_control.reference`);
+  optional velocities / accelerations (met at their point's time), and must end at rest. The
+  parameter ``trajectory_profile``, read when a trajectory arrives, gives its shape (a
+  JointTrajectory has no field for it): ``c4``, a C^4 spline that leaves from the current
+  reference without a jump, or ``rectangular_velocity``, constant velocity from point to point
+  with positions only (paper 003, Sec. 5; :mod:`hvsa_control.reference`). ``hvsa_cmd play``
+  sets it from the scenario's trajectory events;
 * ``pretension`` (std_msgs/Float64MultiArray, one value per null-space direction: one for the
   antagonistic joint), ramped over ``pretension_ramp_time``;
 * ``external_torque`` (JointState effort per link joint, stamped like ``trajectory``): the
@@ -100,6 +104,7 @@ from hvsa_control.errors import ConfigError, HvsaError, InputError, LawDomainErr
 from hvsa_control.laws import law_entry
 from hvsa_control.laws.base import MeasuredState
 from hvsa_control.limits import BurstReport, InputLimits, OutputLimits, RateGate
+from hvsa_control.moves import check_profile, DEFAULT_PROFILE
 from hvsa_control.ratelimit import RateLimitedLog
 from hvsa_control.reference import ReferenceGenerator, Waypoint
 from hvsa_control.ros_io import CLOCK, declare, float_range, GatedPublisher, int_range
@@ -163,6 +168,7 @@ class _Job:
     running: bool             # the control loop had started
     lead: float               # s, limits.setpoint_lead
     setting: float            # s, pretension ramp or torque time constant at arrival
+    profile: str = DEFAULT_PROFILE  # trajectory_profile at arrival
 
 
 @dataclass
@@ -224,6 +230,16 @@ class ControllerNode(Node):
         self.controller.torque_time_constant = self._declare(
             'external_torque_time_constant', tc, 's; filter of external-torque steps',
             limits=float_range(0.0, 10.0))
+        profile = next((e.trajectory.profile for e in sorted(base.timeline, key=lambda e: e.at)
+                        if e.trajectory is not None), DEFAULT_PROFILE)
+        self.trajectory_profile = self._declare(
+            'trajectory_profile', profile, 'shape of the trajectories that arrive from now on: '
+            'c4 (C^4 spline through the points) or rectangular_velocity (constant velocity '
+            'from point to point, positions only; paper 003 Sec. 5)')
+        try:
+            check_profile('trajectory_profile', self.trajectory_profile)
+        except ConfigError as exc:
+            raise HvsaError(str(exc)) from None
         self.max_jump = self._declare(
             'max_gain_change_jump', 1.0, 'N m; a gain change that moves the command by more '
             'than this at the last valid state is refused', limits=float_range(0.0, 1e5))
@@ -412,6 +428,11 @@ class ControllerNode(Node):
         gains = dict(self.gain_params)
         changed = False
         for p in params:
+            if p.name == 'trajectory_profile':
+                try:
+                    check_profile(p.name, p.value)
+                except ConfigError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
             if p.name.startswith('gains.'):
                 try:
                     _check_gain_type(p.name, p.type_, p.name[len('gains.'):] in self.switches,
@@ -441,6 +462,8 @@ class ControllerNode(Node):
                 self.controller.torque_time_constant = p.value
             elif p.name == 'max_gain_change_jump':
                 self.max_jump = p.value
+            elif p.name == 'trajectory_profile':
+                self.trajectory_profile = p.value
         return SetParametersResult(successful=True)
 
     def _command_jump(self, law: Any) -> float:
@@ -481,7 +504,8 @@ class ControllerNode(Node):
     def _start_time(self, stamp: Any) -> float:
         return seconds(stamp_ns(stamp))
 
-    def _admit(self, kind: str, message: Any, setting: float = 0.0) -> None:
+    def _admit(self, kind: str, message: Any, setting: float = 0.0,
+               profile: str = DEFAULT_PROFILE) -> None:
         """Queue a setpoint for the planner, or drop it (rate, full queue) and count that."""
         if not self.gates[kind].admit(time.monotonic()):
             reason = (f'{kind} over limits.setpoint_rate = {self.gates[kind].rate} /s '
@@ -489,7 +513,7 @@ class ControllerNode(Node):
             self._drop(reason)
             return
         job = _Job(kind, message, self.now, self._cycle_t >= 0.0,
-                   self.controller.limits.setpoint_lead, setting)
+                   self.controller.limits.setpoint_lead, setting, profile)
         with self._plan_lock:
             self._queued += 1
         try:
@@ -505,7 +529,7 @@ class ControllerNode(Node):
         self._report(self.drop_report.event(time.monotonic(), reason))
 
     def _on_trajectory(self, msg: JointTrajectory | bytes) -> None:
-        self._admit('trajectory', msg)
+        self._admit('trajectory', msg, profile=self.trajectory_profile)
 
     def _on_pretension(self, msg: Float64MultiArray) -> None:
         self._admit('pretension', msg, self.controller.pretension_ramp)
@@ -557,9 +581,9 @@ class ControllerNode(Node):
                     waypoints = _waypoints(msg)
                 start = max(stamp, earliest)
                 plan = controller.plan_trajectory(self._planned, job.now, start, joint_names,
-                                                  waypoints, prune)
+                                                  waypoints, prune, job.profile)
                 done = (f'trajectory with {len(waypoints)} point(s) accepted, start '
-                        f't = {start:.4f} s')
+                        f't = {start:.4f} s, profile {job.profile}')
             elif job.kind == 'pretension':
                 values = _values(job.message.data, 'pretension', self.model.n_pretension)
                 start = earliest

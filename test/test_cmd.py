@@ -28,7 +28,7 @@ from hvsa_control.cmd_cli import trajectory_message
 from hvsa_control.cmd_plan import BadArgument, CONTROLLER_NODE, ParameterSetting, play_plan
 from hvsa_control.cmd_plan import PRETENSION_RAMP, PRETENSION_RAMP_RANGE, PretensionCommand
 from hvsa_control.cmd_plan import SIM_NODE, TORQUE_TIME_CONSTANT, TORQUE_TIME_CONSTANT_RANGE
-from hvsa_control.cmd_plan import TorqueCommand, TrajectoryCommand
+from hvsa_control.cmd_plan import TorqueCommand, TRAJECTORY_PROFILE, TrajectoryCommand
 from hvsa_control.model import FlexibleJointRobot, load_robot
 from hvsa_control.ros_io import joint_state, SETPOINT, STREAM
 from hvsa_control.scenario import load_scenario
@@ -105,6 +105,8 @@ def test_waypoints_quoted_or_as_separate_words_give_the_same_points() -> None:
     (['trajectory', '--waypoints', '0.5'], '--waypoints', 'TIME:POSITION'),
     (['trajectory', '--waypoints', '0.5:x'], '--waypoints', 'expected a number'),
     (['trajectory', '--waypoints', '0.5:0.1', '--to', '0.1'], '--waypoints', 'not both'),
+    (['trajectory', '--to', '0.2', '--duration', '0.5', '--profile', 'sawtooth'], '--profile',
+     "unknown profile 'sawtooth'; allowed: c4, rectangular_velocity"),
     (['pretension', '-1'], 'VALUE', 'tendons push'),
     (['pretension', 'nan'], 'VALUE', 'finite'),
     (['pretension', '1', '2'], 'VALUE', 'give one pretension'),
@@ -212,7 +214,9 @@ def expected_parameters(event: dict[str, Any]) -> tuple[ParameterSetting, ...]:
         tc = event['external_torque'].get('time_constant', 0.01)
         return (ParameterSetting(CONTROLLER_NODE, TORQUE_TIME_CONSTANT, tc),
                 ParameterSetting(SIM_NODE, TORQUE_TIME_CONSTANT, tc))
-    return ()
+    # A JointTrajectory has no field for its shape: the controller's parameter carries it.
+    return (ParameterSetting(CONTROLLER_NODE, TRAJECTORY_PROFILE,
+                             event['trajectory'].get('profile', 'c4')),)
 
 
 def test_play_plan_of_the_study_scenario() -> None:
@@ -249,6 +253,26 @@ def test_play_plan_of_the_study_scenario() -> None:
         else:
             assert isinstance(command, PretensionCommand)
             assert list(command.values) == event['pretension']['value']
+
+
+def test_play_sets_the_profile_of_each_trajectory_event_before_it(tmp_path: Path) -> None:
+    data = study_yaml()
+    moves = [e for e in data['timeline'] if 'trajectory' in e]
+    later = {'at': moves[0]['at'] + 1.0, 'trajectory': {**moves[0]['trajectory'],
+                                                        'goal': [0.1]}}
+    moves[0]['trajectory']['profile'] = 'rectangular_velocity'
+    data['timeline'].append(later)
+    path = tmp_path / 'rectangular.yaml'
+    path.write_text(yaml.safe_dump(data))
+    plan = parse_request(['play', str(path)]).plan
+    assert plan is not None
+    steps = [s for s in plan.steps if s.kind == 'trajectory']
+    assert [s.parameters for s in steps] == [
+        (ParameterSetting(CONTROLLER_NODE, TRAJECTORY_PROFILE, 'rectangular_velocity'),),
+        (ParameterSetting(CONTROLLER_NODE, TRAJECTORY_PROFILE, 'c4'),)]
+    assert [s.command.profile for s in steps if isinstance(s.command, TrajectoryCommand)] == [
+        'rectangular_velocity', 'c4']
+    assert 'profile rectangular_velocity' in cmd_cli.describe(steps[0].command)
 
 
 def test_a_later_pretension_waits_and_so_do_the_events_that_need_it(tmp_path: Path) -> None:
@@ -397,19 +421,26 @@ def test_one_shot_commands_reach_the_controller(ros_context: RosTestContext,
         assert probe.parameter(controller, PRETENSION_RAMP) == 0.25
         assert probe.count() == sent
 
+        # --profile: the controller's trajectory_profile first (the message has no field for
+        # it), then the message.
+        assert probe.parameter(controller, TRAJECTORY_PROFILE) == 'c4'
         moved = run_cmd(env, 'trajectory', '--to', '0.2', '--duration', '0.5', '--start', '2',
-                        *also)
+                        '--profile', 'rectangular_velocity', *also)
         assert moved.returncode == 0, moved.stderr
+        assert "trajectory_profile = 'rectangular_velocity'" in moved.stdout
+        assert probe.parameter(controller, TRAJECTORY_PROFILE) == 'rectangular_velocity'
         msg = probe.wait_for(topics.TRAJECTORY, 1)
         assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (2, 0)
         assert msg.joint_names == ['joint'] and list(msg.points[0].positions) == [0.2]
         assert (msg.points[0].time_from_start.sec,
                 msg.points[0].time_from_start.nanosec) == (0, 500_000_000)
-        proc.wait_for_log('trajectory with 1 point.s. accepted, start t = 2.0000 s')
+        proc.wait_for_log('trajectory with 1 point.s. accepted, start t = 2.0000 s, profile '
+                          'rectangular_velocity')
 
-        # A move the tendons cannot carry: the controller refuses it, hvsa_cmd says why.
+        # A move the tendons cannot carry: the controller refuses it, hvsa_cmd says why. (As
+        # a C^4 move: a rectangular-velocity reference has no acceleration to check.)
         fast = run_cmd(env, 'trajectory', '--to', '3.0', '--duration', '0.05', '--start', '3',
-                       *also)
+                       '--profile', 'c4', *also)
         assert fast.returncode == 1, fast.stdout + fast.stderr
         assert 'the controller refused the trajectory' in fast.stderr
         assert 'would push' in fast.stderr

@@ -88,11 +88,13 @@ class Graph:
         return None
 
     def trajectory(self, names, points, start_ns=0) -> None:
+        """Points (time_from_start s, positions, velocities[, accelerations])."""
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
         msg = JointTrajectory(joint_names=names)
         msg.header.stamp = stamp(start_ns)
-        for t, pos, vel in points:
-            p = JointTrajectoryPoint(positions=pos, velocities=vel)
+        for t, pos, vel, *acc in points:
+            p = JointTrajectoryPoint(positions=pos, velocities=vel,
+                                     accelerations=acc[0] if acc else [])
             p.time_from_start.sec, p.time_from_start.nanosec = int(t), int(round(
                 (t - int(t)) * 1e9))
             msg.points.append(p)
@@ -151,6 +153,32 @@ def test_bad_setpoints_are_refused_counted_and_the_last_reference_stays(graph):
     graph.state(1_800_000_000)
     assert 0.0 < graph.got['reference'][-1].position[0] < 0.2
     assert graph.diag('refused_inputs') == len(bad)
+
+
+def test_the_trajectory_profile_parameter_shapes_the_next_trajectories(graph):
+    """trajectory_profile rectangular_velocity: constant velocity between the points with no
+    acceleration (paper 003, Sec. 5); an unknown profile is refused naming the allowed ones,
+    and so is a trajectory with velocities under that profile."""
+    refused = graph.set_param('trajectory_profile', 'sawtooth')
+    assert not refused.successful
+    assert "unknown profile 'sawtooth'; allowed: c4, rectangular_velocity" in refused.reason
+    assert graph.set_param('trajectory_profile', 'rectangular_velocity').successful
+    graph.pretension([W_N])
+    graph.settle()
+    graph.state(0)
+    start = 1_500_000_000
+    graph.trajectory(['joint'], [(0.5, [0.1], [0.2]), (1.0, [0.2], [])], start_ns=start)
+    graph.trajectory(['joint'], [(0.5, [0.05], []), (1.0, [0.15], [])], start_ns=start)
+    graph.ctx.spin_until(lambda: graph.got['refusals'], 10, 'the refusal')
+    assert 'takes positions only' in graph.got['refusals'][0]
+    for ns, position, velocity in ((1_750_000_000, 0.025, 0.1), (2_250_000_000, 0.1, 0.2),
+                                   (2_600_000_000, 0.15, 0.0)):
+        graph.state(ns)
+        ref = graph.got['reference'][-1]
+        assert ref.position[0] == pytest.approx(position, abs=1e-12), ns
+        assert ref.velocity[0] == pytest.approx(velocity, abs=1e-12), ns
+        assert ref.effort[0] == 0.0, ns
+    graph.proc.wait_for_log('profile rectangular_velocity')
 
 
 def test_bad_states_get_no_command_and_are_counted(graph):

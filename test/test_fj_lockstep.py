@@ -106,7 +106,15 @@ def test_a_003_law_in_lockstep_equals_its_offline_run(ros_context, tmp_path, law
         assert sim.returncode == 0, sim.log_tail()
         assert recorder.stop(signal.SIGINT, timeout=30) == 0, recorder.log_tail()
         del controller
+    off_link = assert_lockstep_equals_offline(bag, scenario, tmp_path)
+    # The run did what it was sent: the link followed the move towards 0.05 rad.
+    assert 0.02 < off_link.position[-1, 0] < 0.08
 
+
+def assert_lockstep_equals_offline(bag: Path, scenario, tmp_path: Path):
+    """The recorded lockstep run equals the offline run of ``scenario`` bit for bit; returns
+    the offline link states."""
+    joints = list(scenario.plant.joint_names)
     offline_log = simulate(scenario)
     write_bag(offline_log, tmp_path / 'offline_bag')
     ros, offline = read_bag(bag), read_bag(tmp_path / 'offline_bag')
@@ -119,5 +127,55 @@ def test_a_003_law_in_lockstep_equals_its_offline_run(ros_context, tmp_path, law
                                   offline.topic(topics.MOTOR_STATE).position)
     np.testing.assert_array_equal(ros.topic(topics.TORQUE_COMMAND).effort[:STEPS],
                                   offline.topic(topics.TORQUE_COMMAND).effort)
-    # The run did what it was sent: the link followed the move towards 0.05 rad.
-    assert 0.02 < off_link.position[-1, 0] < 0.08
+    np.testing.assert_array_equal(ros.topic(topics.REFERENCE).velocity[:STEPS],
+                                  offline.topic(topics.REFERENCE).velocity)
+    return off_link
+
+
+def test_hvsa_cmd_play_gives_the_controller_a_rectangular_velocity_move(ros_context,
+                                                                        tmp_path):
+    """The nodes run the C^4 version of a scenario; ``hvsa_cmd play`` plays the same timeline
+    with ``profile: rectangular_velocity`` (paper 003, Sec. 5). The controller then follows
+    the rectangular-velocity move: the lockstep run equals the offline run of the played file,
+    whose reference velocity is the rectangle."""
+    nodes = scenario_file(tmp_path, 'lwr_joint2_fj_pd')
+    data = yaml.safe_load(nodes.read_text())
+    move = data['timeline'][0]['trajectory']
+    move['profile'] = 'rectangular_velocity'
+    played = tmp_path / 'rectangular.yaml'
+    played.write_text(yaml.safe_dump({**data, 'name': 'rectangular'}))
+    scenario = load_scenario(str(played))
+    env = ros_context.env()
+    bag = tmp_path / 'ros_bag'
+    ns = ['-r', '__ns:=/hvsa']
+    # Three state readers: the recorder, the controller and the player once it sent the
+    # events stamped before the start.
+    with ros_process('hvsa_control.recorder_node', '--ros-args', *ns, '-p', f'output:={bag}',
+                     '-p', f'scenario:={nodes}', env=env,
+                     log_path=tmp_path / 'recorder.log') as recorder, \
+            ros_process('hvsa_control.controller_node', '--ros-args', *ns,
+                        '-p', f'scenario:={nodes}', '-p', 'use_sim_time:=true',
+                        '-p', 'confirm_delivery:=true', env=env,
+                        log_path=tmp_path / 'controller.log') as controller, \
+            ros_process('hvsa_sim.sim_node', '--ros-args', *ns, '-p', f'scenario:={nodes}',
+                        '-p', 'mode:=lockstep', '-p', 'min_subscribers:=3', env=env,
+                        log_path=tmp_path / 'sim.log') as sim:
+        recorder.wait_for_log('recording', timeout=20)
+        controller.wait_for_log('law ', timeout=20)
+        sim.wait_for_log('lockstep', timeout=20)
+        with ros_process('hvsa_control.cmd_cli', 'play', str(played), env=env,
+                         log_path=tmp_path / 'play.log') as player:
+            ros_context.spin_until(lambda: sim.returncode is not None, timeout=120,
+                                   what=f'the simulator to finish\n{sim.log_tail()}')
+            assert sim.returncode == 0, sim.log_tail()
+            ros_context.spin_until(lambda: player.returncode is not None, timeout=30,
+                                   what=f'the player to finish\n{player.log_tail()}')
+            assert player.returncode == 0, player.log_tail()
+        assert recorder.stop(signal.SIGINT, timeout=30) == 0, recorder.log_tail()
+        assert 'profile rectangular_velocity' in controller.log()
+    assert_lockstep_equals_offline(bag, scenario, tmp_path)
+    ros = read_bag(bag).topic(topics.REFERENCE)
+    inside = (ros.t > 0.02) & (ros.t < 0.12)
+    v = move['goal'][0] / move['duration']
+    np.testing.assert_allclose(ros.velocity[inside, 0], v, rtol=1e-12)
+    assert not ros.effort.any()  # no acceleration in the reference
