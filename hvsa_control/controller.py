@@ -116,9 +116,10 @@ class Controller:
         """
         self.limits.check_trajectory(len(waypoints), waypoints[-1].time if waypoints else None)
         order = reorder(names, self.joint_names, 'trajectory joint')
-        ordered = [Waypoint(w.time, _pick(w.position, order),
-                            _pick_optional(w.velocity, order),
-                            _pick_optional(w.acceleration, order)) for w in waypoints]
+        ordered = [Waypoint(w.time, _pick(w.position, order, i, 'position'),
+                            _pick_optional(w.velocity, order, i, 'velocity'),
+                            _pick_optional(w.acceleration, order, i, 'acceleration'))
+                   for i, w in enumerate(waypoints)]
         new = base.copy(prune_before)
         new.set_trajectory(max(start, now), ordered, check_from=now, profile=profile)
         return new
@@ -212,12 +213,16 @@ class Controller:
         return self._hold_start
 
 
-def _pick_optional(values: object, order: list[int]) -> FloatArray | None:
-    return None if values is None else _pick(values, order)
+def _pick_optional(values: object, order: list[int], point: int,
+                   name: str) -> FloatArray | None:
+    return None if values is None else _pick(values, order, point, name)
 
 
-def _pick(values: object, order: list[int]) -> FloatArray:
+def _pick(values: object, order: list[int], point: int = -1, name: str = '') -> FloatArray:
+    """``values`` in the model's joint order; InputError naming the trajectory point and field
+    (``name``, e.g. velocity) when there is not one value per joint."""
     arr = np.asarray(values, dtype=float).reshape(-1)
     if arr.size != len(order):
-        raise InputError(f'needs {len(order)} values (one per joint), got {arr.size}')
+        where = f'point {point}: {name} ' if name else ''
+        raise InputError(f'{where}needs {len(order)} values (one per joint), got {arr.size}')
     return arr[order]

@@ -155,6 +155,38 @@ def test_bad_setpoints_are_refused_counted_and_the_last_reference_stays(graph):
     assert graph.diag('refused_inputs') == len(bad)
 
 
+def test_given_velocities_and_accelerations_are_the_reference_at_their_time(graph):
+    """A point's velocity and acceleration arrive over the wire (CDR) and are the reference at
+    its time; points whose velocities or accelerations have the wrong length or are not finite
+    are refused on controller/refusals, naming the point and the field, and the valid
+    trajectory stays."""
+    graph.pretension([W_N])
+    graph.settle()
+    graph.state(0)
+    start = 1_500_000_000  # once the 1 s pretension ramp is done
+    graph.trajectory(['joint'], [(0.5, [0.05], [0.15], [0.5]), (1.0, [0.1], [], [])],
+                     start_ns=start)
+    bad = [([0.15, 0.0], [], 'point 0: velocity needs 1 values (one per joint), got 2'),
+           ([], [0.5, 0.0], 'point 0: acceleration needs 1 values (one per joint), got 2'),
+           ([math.inf], [], 'point 0: velocity must be finite'),
+           ([], [math.nan], 'point 0: acceleration must be finite')]
+    for velocities, accelerations, _text in bad:
+        graph.trajectory(['joint'], [(0.5, [0.3], velocities, accelerations), (1.0, [0.1], [])],
+                         start_ns=start)
+    graph.ctx.spin_until(lambda: len(graph.got['refusals']) >= len(bad), 10, 'the refusals')
+    for _v, _a, text in bad:
+        assert any(r.startswith('trajectory: ') and text in r for r in graph.got['refusals']), (
+            text, graph.got['refusals'])
+    knot = start + 500_000_000
+    graph.state(knot)
+    ref = graph.got['reference'][-1]
+    assert ref.header.stamp.sec * 10**9 + ref.header.stamp.nanosec == knot
+    assert ref.position[0] == pytest.approx(0.05, abs=1e-12)
+    assert ref.velocity[0] == pytest.approx(0.15, abs=1e-11)
+    assert ref.effort[0] == pytest.approx(0.5, abs=1e-9)   # the acceleration
+    assert graph.diag('refused_inputs') == len(bad)
+
+
 def test_the_trajectory_profile_parameter_shapes_the_next_trajectories(graph):
     """trajectory_profile rectangular_velocity: constant velocity between the points with no
     acceleration (paper 003, Sec. 5); an unknown profile is refused naming the allowed ones,

@@ -10,6 +10,7 @@ from hvsa_control.antagonistic import AntagonisticJointModel
 from hvsa_control.errors import InputError
 from hvsa_control.moves import PROFILES
 from hvsa_control.reference import LinkTrajectory, ReferenceGenerator, Waypoint
+from hvsa_control.scenario import load_scenario
 from hvsa_control.trajectories import Channel, MOVE_ORDER
 
 
@@ -152,3 +153,76 @@ def test_a_trajectory_its_profile_cannot_take_is_refused_and_changes_nothing(
     with pytest.raises(InputError, match=re.escape(text)):
         gen.set_trajectory(1.2, points, profile=profile)
     np.testing.assert_array_equal(gen.link.evaluate_many(np.linspace(0.0, 3.0, 61)), before)
+
+
+# -- given velocities and accelerations, 7 joints -----------------------------------------------
+
+
+@pytest.fixture(scope='module')
+def panda():
+    """The 7-joint controller of a shipped scenario, without its timeline."""
+    return load_scenario('panda_fj_fj_pd').build_controller(with_timeline=False)
+
+
+def _seven_joint_points(rng):
+    """Two points with velocities and accelerations, then one at rest (joint order)."""
+    return [Waypoint(0.4, rng.uniform(-0.5, 0.5, 7), rng.uniform(-1, 1, 7),
+                     rng.uniform(-3, 3, 7)),
+            Waypoint(0.9, rng.uniform(-0.5, 0.5, 7), rng.uniform(-1, 1, 7),
+                     rng.uniform(-3, 3, 7)),
+            Waypoint(1.5, rng.uniform(-0.5, 0.5, 7))]
+
+
+def test_given_velocities_and_accelerations_are_met_at_their_times_on_seven_joints(panda):
+    """Sent in another joint order than the model's, each point's position, velocity and
+    acceleration are the reference at its time; the velocity and acceleration are the slopes of
+    the position and velocity there (central differences), so they were not only reported."""
+    rng = np.random.default_rng(3)
+    names = list(panda.joint_names)
+    sent = names[::-1]
+    order = [sent.index(name) for name in names]  # model joint j is sent at order[j]
+    points = _seven_joint_points(rng)
+    start = 0.25
+    panda.set_trajectory(start, start, sent, points)
+    h = 1e-5
+    for point in points[:2]:
+        t = start + point.time
+        ref = panda.reference.evaluate(t).q.copy()
+        np.testing.assert_allclose(ref[0], point.position[order], atol=1e-12)
+        np.testing.assert_allclose(ref[1], point.velocity[order], atol=1e-11)
+        np.testing.assert_allclose(ref[2], point.acceleration[order], atol=1e-9)
+        after = panda.reference.evaluate(t + h).q.copy()
+        before = panda.reference.evaluate(t - h).q.copy()
+        np.testing.assert_allclose((after[0] - before[0]) / (2 * h), ref[1], atol=1e-6)
+        np.testing.assert_allclose((after[1] - before[1]) / (2 * h), ref[2], atol=1e-4)
+    end = panda.reference.evaluate(start + 1.5 + 1e-9).q
+    np.testing.assert_allclose(end[0], points[2].position[order], atol=1e-12)
+    np.testing.assert_array_equal(end[1:], 0.0)
+
+
+def _with(point, **changes):
+    return Waypoint(**{**point.__dict__, **changes})
+
+
+@pytest.mark.parametrize('field,value,text', [
+    ('velocity', np.zeros(6), 'point 1: velocity needs 7 values (one per joint), got 6'),
+    ('acceleration', np.zeros(8), 'point 1: acceleration needs 7 values (one per joint), got 8'),
+    ('velocity', np.array([0.0] * 6 + [math.nan]), 'point 1: velocity must be finite'),
+    ('acceleration', np.array([math.inf] + [0.0] * 6), 'point 1: acceleration must be finite'),
+])
+def test_a_point_with_bad_velocities_or_accelerations_is_refused_and_the_last_reference_stays(
+        panda, field, value, text):
+    rng = np.random.default_rng(4)
+    names = list(panda.joint_names)
+    panda.set_trajectory(0.0, 0.1, names, _seven_joint_points(rng))
+    times = np.linspace(0.0, 3.0, 301)
+    before = panda.reference.link.evaluate_many(times)
+    refused = panda.counters.refused.get('trajectory', 0)
+    points = _seven_joint_points(rng)
+    points[1] = _with(points[1], **{field: value})
+    with pytest.raises(InputError) as info:
+        panda.set_trajectory(0.2, 0.2, names[::-1], points)
+    assert text in str(info.value)
+    assert panda.counters.refused['trajectory'] == refused + 1
+    assert text in panda.counters.last_refusal
+    np.testing.assert_array_equal(panda.reference.link.evaluate_many(times), before)
