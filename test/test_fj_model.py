@@ -10,6 +10,7 @@ import pickle
 
 from fj_robots import make_robot, MODEL_ROBOTS, random_state
 import numpy as np
+import pinocchio
 import pytest
 
 from hvsa_control.errors import ConfigError
@@ -343,6 +344,39 @@ def test_urdf_string_gives_the_same_model_as_the_file() -> None:
     assert from_text.joint_names == from_file.joint_names
     np.testing.assert_array_equal(from_text.mass_matrix(from_text.create_data(), q),
                                   from_file.mass_matrix(from_file.create_data(), q))
+
+
+@pytest.mark.parametrize('name', MODEL_ROBOTS)
+def test_each_robot_keeps_its_urdf_whose_moving_joints_are_its_joints(name: str) -> None:
+    robot = make_robot(name)
+    if name.startswith('chain'):
+        assert robot.links.urdf == ''  # built in code: there is no URDF
+        return
+    model = pinocchio.buildModelFromXML(robot.links.urdf)
+    assert tuple(model.names[i] for i in range(1, model.njoints)) == robot.joint_names
+
+
+def test_a_locked_joint_becomes_fixed_where_it_is_locked_and_every_link_keeps_its_place(
+        ) -> None:
+    """Locking the Panda's wrist (revolute) and a finger (prismatic) at non-zero positions:
+    the model rebuilt from the kept URDF text places every frame where Pinocchio's reduced
+    model of the full URDF does (buildReducedModel, an independent construction)."""
+    locked = {'panda_joint7': 0.7, 'panda_finger_joint1': 0.02, 'panda_finger_joint2': 0.03}
+    links = links_from_example_robot_data('panda', list(locked), locked)
+    text = links.urdf
+    assert text.count('type="fixed"') > 0
+    rebuilt = links_from_urdf_string(text)
+    assert rebuilt.joint_names == links.joint_names == tuple(
+        f'panda_joint{i}' for i in range(1, 7))
+    q = np.random.default_rng(5).uniform(-1.0, 1.0, 6)
+    data, rebuilt_data = links.create_data(), rebuilt.create_data()
+    for frame in ('panda_link7', 'panda_hand', 'panda_leftfinger', 'panda_rightfinger'):
+        rotation, position = links.frame_placement(data, q, frame)
+        rebuilt_rotation, rebuilt_position = rebuilt.frame_placement(rebuilt_data, q, frame)
+        np.testing.assert_allclose(rebuilt_position, position, atol=1e-12, err_msg=frame)
+        np.testing.assert_allclose(rebuilt_rotation, rotation, atol=1e-12, err_msg=frame)
+    np.testing.assert_allclose(rebuilt.mass_matrix(rebuilt_data, q),
+                               links.mass_matrix(data, q), rtol=1e-12, atol=1e-12)
 
 
 def test_unknown_locked_joint_is_refused() -> None:

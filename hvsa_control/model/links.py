@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import math
 from pathlib import Path
 from typing import Mapping, Sequence
+import xml.etree.ElementTree as ElementTree
 
 import numpy as np
 import pinocchio
@@ -57,10 +58,14 @@ class LinkModel:
     Args:
         pin_model: the Pinocchio model; treated as immutable once wrapped here.
         source: where the model came from (file, ``<urdf string>``, ``example_robot_data:panda``).
+        urdf: the URDF text of the model, locked joints made fixed where they are locked, so
+            that its moving joints are :attr:`joint_names` (what a robot_state_publisher needs);
+            ``''`` for a model built in code.
     """
 
     pin_model: pinocchio.Model = field(repr=False)
     source: str = ''
+    urdf: str = field(default='', repr=False)
     joint_names: tuple[str, ...] = field(init=False)
     lower_limit: FloatArray = field(init=False, repr=False)
     upper_limit: FloatArray = field(init=False, repr=False)
@@ -260,8 +265,9 @@ class LinkModel:
 
 def _finish(model: pinocchio.Model, source: str, locked_joints: Sequence[str],
             locked_positions: Mapping[str, float] | None,
-            gravity: Sequence[float] | None) -> LinkModel:
-    """Lock joints (buildReducedModel), set gravity, wrap."""
+            gravity: Sequence[float] | None, urdf: str = '') -> LinkModel:
+    """Lock joints (buildReducedModel), set gravity, wrap (with the URDF text, locked joints
+    fixed)."""
     positions = dict(locked_positions or {})
     stray = [name for name in positions if name not in locked_joints]
     if stray:
@@ -290,7 +296,58 @@ def _finish(model: pinocchio.Model, source: str, locked_joints: Sequence[str],
             raise JointMismatchError('gravity', f'needs 3 finite values in m/s^2 (world frame), '
                                      f'got {list(gravity)}')
         model.gravity = pinocchio.Motion(np.concatenate((vector, np.zeros(3))))
-    return LinkModel(model, source)
+    if urdf and locked_joints:
+        urdf = fixed_joints_urdf(urdf, locked_joints, positions, source)
+    return LinkModel(model, source, urdf)
+
+
+def fixed_joints_urdf(text: str, joints: Sequence[str], positions: Mapping[str, float],
+                      source: str = '<urdf string>') -> str:
+    """URDF text with ``joints`` made fixed at ``positions`` (rad or m, default 0).
+
+    A joint locked at p becomes a fixed joint whose origin is the old origin followed by the
+    joint's motion at p (a rotation by p about its axis, or a translation by p along it), so
+    every link keeps its place. Comments and the XML declaration are not kept.
+
+    Raises:
+        UrdfLoadError: the text is not XML, or a joint is missing from it.
+    """
+    try:
+        root = ElementTree.fromstring(text)
+    except ElementTree.ParseError as exc:
+        raise UrdfLoadError('urdf', f'{source} does not parse as XML: {exc}') from None
+    by_name = {joint.get('name'): joint for joint in root.iter('joint')}
+    for name in joints:
+        joint = by_name.get(name)
+        if joint is None:
+            raise UrdfLoadError('urdf', f'{source} has no <joint name="{name}"> to lock')
+        kind = joint.get('type')
+        axis = _numbers(joint.find('axis'), 'xyz', '1 0 0')
+        motion = pinocchio.SE3.Identity()
+        p = float(positions.get(name, 0.0))
+        if kind == 'prismatic':
+            motion.translation = axis * p
+        elif kind in ('revolute', 'continuous'):
+            motion.rotation = pinocchio.exp3(axis / np.linalg.norm(axis) * p)
+        origin = joint.find('origin')
+        if origin is None:
+            origin = ElementTree.SubElement(joint, 'origin')
+        placement = pinocchio.SE3(pinocchio.rpy.rpyToMatrix(_numbers(origin, 'rpy', '0 0 0')),
+                                  _numbers(origin, 'xyz', '0 0 0')) * motion
+        origin.set('xyz', ' '.join(repr(float(v)) for v in placement.translation))
+        origin.set('rpy', ' '.join(repr(float(v)) for v in
+                                   pinocchio.rpy.matrixToRpy(placement.rotation)))
+        joint.set('type', 'fixed')
+        for child in list(joint):  # what only a moving joint has
+            if child.tag in ('axis', 'limit', 'dynamics', 'mimic', 'safety_controller',
+                             'calibration'):
+                joint.remove(child)
+    return ElementTree.tostring(root, encoding='unicode')
+
+
+def _numbers(element: ElementTree.Element | None, key: str, default: str) -> FloatArray:
+    text = default if element is None else element.get(key, default)
+    return np.array([float(v) for v in text.split()], dtype=float)
 
 
 def links_from_urdf(path: str | Path, locked_joints: Sequence[str] = (),
@@ -315,7 +372,16 @@ def links_from_urdf(path: str | Path, locked_joints: Sequence[str] = (),
         model = pinocchio.buildModelFromUrdf(str(path))
     except Exception as exc:  # noqa: BLE001  (Pinocchio raises ValueError or RuntimeError)
         raise UrdfLoadError('urdf', f'{str(path)!r} does not load as a URDF: {exc}') from None
-    return _finish(model, str(path), locked_joints, locked_positions, gravity)
+    return _finish(model, str(path), locked_joints, locked_positions, gravity,
+                   _urdf_text(path))
+
+
+def _urdf_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding='utf-8')
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UrdfLoadError('urdf', f'{str(path)!r} cannot be read as UTF-8 text: {exc}'
+                            ) from None
 
 
 def links_from_urdf_string(text: str, locked_joints: Sequence[str] = (),
@@ -327,32 +393,39 @@ def links_from_urdf_string(text: str, locked_joints: Sequence[str] = (),
         model = pinocchio.buildModelFromXML(text)
     except Exception as exc:  # noqa: BLE001
         raise UrdfLoadError('urdf', f'{source} does not load as a URDF: {exc}') from None
-    return _finish(model, source, locked_joints, locked_positions, gravity)
+    return _finish(model, source, locked_joints, locked_positions, gravity, text)
 
 
 def links_from_example_robot_data(name: str, locked_joints: Sequence[str] = (),
                                   locked_positions: Mapping[str, float] | None = None,
                                   gravity: Sequence[float] | None = None) -> LinkModel:
-    """Link model of a robot of the ``example_robot_data`` package, e.g. ``panda``."""
-    model = _example_robot_data_urdf_model(name)
-    if model is None:
+    """Link model of a robot of the ``example_robot_data`` package, e.g. ``panda``.
+
+    The URDF text is kept where the robot is a plain fixed-base URDF (the Panda is); a robot
+    only the full loader builds has none (``urdf`` is ``''``).
+    """
+    path = _example_robot_data_urdf(name)
+    if path is not None:
+        model, urdf = pinocchio.buildModelFromUrdf(str(path)), _urdf_text(path)
+    else:
         import example_robot_data  # deferred: loading its robot list reads files
 
         try:
-            model = example_robot_data.load(name).model
+            model, urdf = example_robot_data.load(name).model, ''
         except Exception as exc:  # noqa: BLE001  (it raises ValueError for unknown names)
             raise UrdfLoadError('example_robot_data', f'robot {name!r} does not load: {exc}'
                                 ) from None
     return _finish(model, f'example_robot_data:{name}', locked_joints, locked_positions,
-                   gravity)
+                   gravity, urdf)
 
 
-def _example_robot_data_urdf_model(name: str) -> pinocchio.Model | None:
-    """The kinematic model of a fixed-base example_robot_data robot, from its URDF alone.
+def _example_robot_data_urdf(name: str) -> Path | None:
+    """The URDF file of a fixed-base example_robot_data robot.
 
     ``example_robot_data.load`` also builds the visual and collision geometry (half a second
-    for the Panda's meshes), which the dynamics never use. None where the robot is not a plain
-    fixed-base URDF (the full loader is used then).
+    for the Panda's meshes), which the dynamics never use; the kinematic model is built from
+    this file alone. None where the robot is not a plain fixed-base URDF (the full loader is
+    used then).
     """
     try:
         from example_robot_data import robots_loader
@@ -363,9 +436,7 @@ def _example_robot_data_urdf_model(name: str) -> pinocchio.Model | None:
         path = folder / loader.urdf_subpath / loader.urdf_filename
     except Exception:  # noqa: BLE001  (unknown name or another loader layout)
         return None
-    if not path.is_file():
-        return None
-    return pinocchio.buildModelFromUrdf(str(path))
+    return path if path.is_file() else None
 
 
 def links_from_pinocchio(model: pinocchio.Model, source: str = 'pinocchio') -> LinkModel:
