@@ -86,6 +86,11 @@ LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 FAULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: robot_description as robot_state_publisher publishes and reads it: the one latest sample
+#: is kept for readers that join later.
+DESCRIPTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 #: Longest wait of an :class:`AckGate` for the readers' acknowledgements (s). Longer than Fast
 #: DDS's 3 s heartbeat period, which paces the acknowledgements of a reader whose full keep-all

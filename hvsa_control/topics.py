@@ -33,13 +33,18 @@ REFUSALS: Final = 'controller/refusals'
 SIM_FAULTS: Final = 'sim/faults'
 #: std_srvs/Trigger service of the simulator that releases a tripped communication reflex.
 SIM_RESET: Final = '~/reset'
+#: The URDF of the simulated robot (std_msgs/String, latched), as robot_state_publisher reads
+#: it. Not in MESSAGE_TYPES: a bag names its scenario, and with it the robot; give it to the
+#: recorder's ``topics`` with its type to record it too.
+ROBOT_DESCRIPTION: Final = 'robot_description'
 
 JOINT_STATE_TYPE: Final = 'sensor_msgs/msg/JointState'
 FLOAT_ARRAY_TYPE: Final = 'std_msgs/msg/Float64MultiArray'
 TRAJECTORY_TYPE: Final = 'trajectory_msgs/msg/JointTrajectory'
 STRING_TYPE: Final = 'std_msgs/msg/String'
 
-#: Every topic hvsa publishes, with its message type (rosbags spelling).
+#: Every topic hvsa publishes and records by default, with its message type (rosbags
+#: spelling).
 MESSAGE_TYPES: Final[dict[str, str]] = {
     LINK_STATE: JOINT_STATE_TYPE,
     MOTOR_STATE: JOINT_STATE_TYPE,

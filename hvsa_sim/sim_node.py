@@ -8,7 +8,11 @@ Publishes (relative names; QoS in :mod:`hvsa_control.ros_io`):
 * ``spring/torques`` (position = tendon elongation, effort = tendon force) and ``/clock``
   every ``publish_period``;
 * ``sim/faults`` (std_msgs/String, transient local): one line for each plant fault,
-  communication reflex and reflex reset.
+  communication reflex and reflex reset;
+* ``robot_description`` (std_msgs/String, reliable, transient local, depth 1, as
+  robot_state_publisher reads it): the URDF of the scenario's robot, once at start, with locked
+  joints fixed so that its moving joints are those of ``link/joint_states``. A plant given by
+  its parameters has no URDF: then nothing is published, and the log says so.
 
 Subscribes ``motor/torque_command`` (JointState, stamped, names = motor names, effort = torque)
 and ``external_torque`` (JointState, effort per link joint; header.stamp = when the step
@@ -93,7 +97,8 @@ from hvsa_control.clock import nanoseconds, seconds
 from hvsa_control.errors import HvsaError, InputError
 from hvsa_control.limits import InputLimits, RateGate
 from hvsa_control.ratelimit import RateLimitedLog
-from hvsa_control.ros_io import CLOCK, declare, FAULTS, float_range, GatedPublisher, int_range
+from hvsa_control.ros_io import CLOCK, declare, DESCRIPTION, FAULTS, float_range
+from hvsa_control.ros_io import GatedPublisher, int_range
 from hvsa_control.ros_io import joint_state, LATEST, NameOrder, POLL_PERIOD, run_node
 from hvsa_control.ros_io import set_fifo_priority
 from hvsa_control.ros_io import SETPOINT, stamp, stamp_ns, StopSignal, STREAM
@@ -231,6 +236,7 @@ class SimNode(Node):
         self.pub_spring = GatedPublisher(self, JointState, topics.SPRING_STATE, gated, STREAM)
         self.pub_clock = GatedPublisher(self, Clock, '/clock', gated, CLOCK)
         self.pub_faults = self.create_publisher(String, topics.SIM_FAULTS, FAULTS)
+        self._publish_description()
         # Realtime uses only the newest command; lockstep must see every one.
         self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command,
                                  LATEST if self.mode == 'realtime' else STREAM)
@@ -242,6 +248,19 @@ class SimNode(Node):
         self.go = False
         self.lock = threading.Lock()  # realtime: stepping thread vs. executor thread
         self.create_timer(0.05, self._watch)
+
+    def _publish_description(self) -> None:
+        """The robot's URDF on robot_description (latched), or a note why there is none."""
+        robot = self.scenario.plant.robot_model()
+        if robot is None or not robot.links.urdf:
+            why = ('the plant is given by its parameters, without a URDF (name a robot in '
+                   'plant.robot to get one)' if robot is None else
+                   f'robot {robot.name!r} was built without its URDF text ({robot.links.source})')
+            self.get_logger().warning(f'no {topics.ROBOT_DESCRIPTION} published: {why}')
+            return
+        self.pub_description = self.create_publisher(String, topics.ROBOT_DESCRIPTION,
+                                                     DESCRIPTION)
+        self.pub_description.publish(String(data=robot.links.urdf))
 
     @property
     def timeout_ns(self) -> int:
