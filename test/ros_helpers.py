@@ -345,6 +345,32 @@ def ros_process(
             _terminate(popen, kill_timeout)
 
 
+@contextmanager
+def lockstep_graph(env: Mapping[str, str], tmp_path: Path, scenario: Path, bag: Path
+                   ) -> Iterator[tuple[RosProcess, RosProcess, RosProcess]]:
+    """The recorder (writing ``bag``), the controller (``confirm_delivery``) and the lockstep
+    simulator on ``scenario`` in namespace ``/hvsa``, each ready; yields them in that order.
+
+    The simulator waits for three readers of both state topics: the recorder, the controller
+    and one the test provides once it has sent what must arrive before the start.
+    """
+    ns = ['-r', '__ns:=/hvsa']
+    with ros_process('hvsa_control.recorder_node', '--ros-args', *ns, '-p', f'output:={bag}',
+                     '-p', f'scenario:={scenario}', env=env,
+                     log_path=tmp_path / 'recorder.log') as recorder, \
+            ros_process('hvsa_control.controller_node', '--ros-args', *ns,
+                        '-p', f'scenario:={scenario}', '-p', 'use_sim_time:=true',
+                        '-p', 'confirm_delivery:=true', env=env,
+                        log_path=tmp_path / 'controller.log') as controller, \
+            ros_process('hvsa_sim.sim_node', '--ros-args', *ns, '-p', f'scenario:={scenario}',
+                        '-p', 'mode:=lockstep', '-p', 'min_subscribers:=3', env=env,
+                        log_path=tmp_path / 'sim.log') as sim:
+        recorder.wait_for_log('recording', timeout=20)
+        controller.wait_for_log('law ', timeout=20)
+        sim.wait_for_log('lockstep', timeout=20)
+        yield recorder, controller, sim
+
+
 def _terminate(popen: subprocess.Popen[bytes], kill_timeout: float) -> None:
     if popen.poll() is not None:
         return

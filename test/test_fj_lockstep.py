@@ -19,7 +19,7 @@ from hvsa_control.bagio import read_bag
 from hvsa_control.ros_io import joint_state, SETPOINT, stamp, STREAM
 from hvsa_control.scenario import load_scenario
 from hvsa_sim.runner import simulate, write_bag
-from ros_helpers import ros_process, wait_for_subscriptions
+from ros_helpers import lockstep_graph, ros_process, wait_for_subscriptions
 
 REPO = Path(__file__).resolve().parent.parent
 STEPS = 200  # 0.2 s at 1 ms
@@ -81,23 +81,9 @@ def test_a_003_law_in_lockstep_equals_its_offline_run(ros_context, tmp_path, law
     path = scenario_file(tmp_path, f'lwr_joint2_{law}')
     scenario = load_scenario(str(path))
     joints = list(scenario.plant.joint_names)
-    env = ros_context.env()
     node = ros_context.create_node('probe', namespace='/hvsa')
     bag = tmp_path / 'ros_bag'
-    ns = ['-r', '__ns:=/hvsa']
-    with ros_process('hvsa_control.recorder_node', '--ros-args', *ns, '-p', f'output:={bag}',
-                     '-p', f'scenario:={path}', env=env,
-                     log_path=tmp_path / 'recorder.log') as recorder, \
-            ros_process('hvsa_control.controller_node', '--ros-args', *ns,
-                        '-p', f'scenario:={path}', '-p', 'use_sim_time:=true',
-                        '-p', 'confirm_delivery:=true', env=env,
-                        log_path=tmp_path / 'controller.log') as controller, \
-            ros_process('hvsa_sim.sim_node', '--ros-args', *ns, '-p', f'scenario:={path}',
-                        '-p', 'mode:=lockstep', '-p', 'min_subscribers:=3', env=env,
-                        log_path=tmp_path / 'sim.log') as sim:
-        recorder.wait_for_log('recording', timeout=20)
-        controller.wait_for_log('law ', timeout=20)
-        sim.wait_for_log('lockstep', timeout=20)
+    with lockstep_graph(ros_context.env(), tmp_path, path, bag) as (recorder, controller, sim):
         send_timeline(ros_context, node, joints)
         node.create_subscription(JointState, topics.LINK_STATE, lambda _msg: None, STREAM)
         node.create_subscription(JointState, topics.MOTOR_STATE, lambda _msg: None, STREAM)
@@ -147,22 +133,8 @@ def test_hvsa_cmd_play_gives_the_controller_a_rectangular_velocity_move(ros_cont
     scenario = load_scenario(str(played))
     env = ros_context.env()
     bag = tmp_path / 'ros_bag'
-    ns = ['-r', '__ns:=/hvsa']
-    # Three state readers: the recorder, the controller and the player once it sent the
-    # events stamped before the start.
-    with ros_process('hvsa_control.recorder_node', '--ros-args', *ns, '-p', f'output:={bag}',
-                     '-p', f'scenario:={nodes}', env=env,
-                     log_path=tmp_path / 'recorder.log') as recorder, \
-            ros_process('hvsa_control.controller_node', '--ros-args', *ns,
-                        '-p', f'scenario:={nodes}', '-p', 'use_sim_time:=true',
-                        '-p', 'confirm_delivery:=true', env=env,
-                        log_path=tmp_path / 'controller.log') as controller, \
-            ros_process('hvsa_sim.sim_node', '--ros-args', *ns, '-p', f'scenario:={nodes}',
-                        '-p', 'mode:=lockstep', '-p', 'min_subscribers:=3', env=env,
-                        log_path=tmp_path / 'sim.log') as sim:
-        recorder.wait_for_log('recording', timeout=20)
-        controller.wait_for_log('law ', timeout=20)
-        sim.wait_for_log('lockstep', timeout=20)
+    # The third state reader is the player, once it sent the events stamped before the start.
+    with lockstep_graph(env, tmp_path, nodes, bag) as (recorder, controller, sim):
         with ros_process('hvsa_control.cmd_cli', 'play', str(played), env=env,
                          log_path=tmp_path / 'play.log') as player:
             ros_context.spin_until(lambda: sim.returncode is not None, timeout=120,

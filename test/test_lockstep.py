@@ -19,7 +19,7 @@ from hvsa_control.bagio import read_bag
 from hvsa_control.ros_io import joint_state, SETPOINT, stamp, STREAM
 from hvsa_control.scenario import load_scenario
 from hvsa_sim.runner import simulate, write_bag
-from ros_helpers import ros_process, wait_for_subscriptions
+from ros_helpers import lockstep_graph, ros_process, wait_for_subscriptions
 
 REPO = Path(__file__).resolve().parent.parent
 W_N = 7.0710678118654755
@@ -91,23 +91,9 @@ def test_lockstep_run_equals_the_offline_run(ros_context, tmp_path, law):
     from sensor_msgs.msg import JointState
 
     path = scenario_file(tmp_path, law)
-    env = ros_context.env()
     node = ros_context.create_node('probe', namespace='/hvsa')
     bag = tmp_path / 'ros_bag'
-    ns = ['-r', '__ns:=/hvsa']
-    with ros_process('hvsa_control.recorder_node', '--ros-args', *ns, '-p', f'output:={bag}',
-                     '-p', f'scenario:={path}', env=env,
-                     log_path=tmp_path / 'recorder.log') as recorder, \
-            ros_process('hvsa_control.controller_node', '--ros-args', *ns,
-                        '-p', f'scenario:={path}', '-p', 'use_sim_time:=true',
-                        '-p', 'confirm_delivery:=true', env=env,
-                        log_path=tmp_path / 'controller.log') as controller, \
-            ros_process('hvsa_sim.sim_node', '--ros-args', *ns, '-p', f'scenario:={path}',
-                        '-p', 'mode:=lockstep', '-p', 'min_subscribers:=3', env=env,
-                        log_path=tmp_path / 'sim.log') as sim:
-        recorder.wait_for_log('recording', timeout=20)
-        controller.wait_for_log('law ', timeout=20)
-        sim.wait_for_log('lockstep', timeout=20)
+    with lockstep_graph(ros_context.env(), tmp_path, path, bag) as (recorder, controller, sim):
         send_timeline(ros_context, node)
         # The third reader of both state topics: the simulator starts only now, with every
         # event delivered.
