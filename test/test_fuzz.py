@@ -132,8 +132,10 @@ node_state = st.tuples(st.just('state'), st.sampled_from(['next', 'next', 'next'
                        near_rest(2), st.integers(-2**31, 2**31 - 1))
 parameter_names = ['gains.kp', 'gains.kd', 'gains.kz1', 'gains.kz2',
                    'gains.use_external_torque', 'pretension_ramp_time',
-                   'external_torque_time_constant', 'max_gain_change_jump', 'torque_limit']
+                   'external_torque_time_constant', 'max_gain_change_jump', 'torque_limit',
+                   'trajectory_profile']
 parameter_value = st.one_of(anything, st.integers(-10**6, 10**6), st.text(max_size=5),
+                            st.sampled_from(['c4', 'rectangular_velocity']),
                             st.booleans(), st.lists(st.floats(-1e3, 1e3), max_size=5),
                             st.lists(anything, max_size=5), st.lists(st.integers(-5, 5),
                                                                      max_size=4),
