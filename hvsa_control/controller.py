@@ -23,6 +23,7 @@ from hvsa_control.elastic import ControllerModel, ElasticJointModel
 from hvsa_control.errors import InputError
 from hvsa_control.laws.base import Command, Law, MeasuredState
 from hvsa_control.limits import decaying_hold, InputLimits, OutputLimiter, OutputLimits
+from hvsa_control.moves import DEFAULT_PROFILE
 from hvsa_control.reference import ReferenceGenerator, Waypoint
 from hvsa_control.trajectories import Reference
 
@@ -103,21 +104,24 @@ class Controller:
 
     def plan_trajectory(self, base: ReferenceGenerator, now: float, start: float,
                         names: Sequence[str], waypoints: Sequence[Waypoint],
-                        prune_before: float | None = None) -> ReferenceGenerator:
+                        prune_before: float | None = None,
+                        profile: str = DEFAULT_PROFILE) -> ReferenceGenerator:
         """``base`` with a trajectory from ``max(start, now)`` (s) through the waypoints.
 
         Waypoint vectors are given in the order of ``names`` and reordered to the model's.
+        ``profile`` is one of :data:`hvsa_control.moves.PROFILES`.
 
         Raises:
             InputError: naming the value and the bound it breaks; ``base`` is unchanged.
         """
         self.limits.check_trajectory(len(waypoints), waypoints[-1].time if waypoints else None)
         order = reorder(names, self.joint_names, 'trajectory joint')
-        ordered = [Waypoint(w.time, _pick(w.position, order),
-                            _pick_optional(w.velocity, order),
-                            _pick_optional(w.acceleration, order)) for w in waypoints]
+        ordered = [Waypoint(w.time, _pick(w.position, order, i, 'position'),
+                            _pick_optional(w.velocity, order, i, 'velocity'),
+                            _pick_optional(w.acceleration, order, i, 'acceleration'))
+                   for i, w in enumerate(waypoints)]
         new = base.copy(prune_before)
-        new.set_trajectory(max(start, now), ordered, check_from=now)
+        new.set_trajectory(max(start, now), ordered, check_from=now, profile=profile)
         return new
 
     def check_pretension_possible(self, value: Sequence[float]) -> None:
@@ -159,11 +163,12 @@ class Controller:
     # -- applying at once (offline) ------------------------------------------------------
 
     def set_trajectory(self, now: float, start: float, names: Sequence[str],
-                       waypoints: Sequence[Waypoint]) -> None:
+                       waypoints: Sequence[Waypoint],
+                       profile: str = DEFAULT_PROFILE) -> None:
         """A trajectory starting at ``max(start, now)`` (s) through the waypoints."""
         def action() -> None:
             self.reference = self.plan_trajectory(self.reference, now, start, names,
-                                                  waypoints)
+                                                  waypoints, profile=profile)
         self._apply('trajectory', action)
 
     def set_pretension(self, now: float, value: Sequence[float],
@@ -212,12 +217,16 @@ class Controller:
         return self._hold_start
 
 
-def _pick_optional(values: object, order: list[int]) -> FloatArray | None:
-    return None if values is None else _pick(values, order)
+def _pick_optional(values: object, order: list[int], point: int,
+                   name: str) -> FloatArray | None:
+    return None if values is None else _pick(values, order, point, name)
 
 
-def _pick(values: object, order: list[int]) -> FloatArray:
+def _pick(values: object, order: list[int], point: int = -1, name: str = '') -> FloatArray:
+    """``values`` in the model's joint order; InputError naming the trajectory point and field
+    (``name``, e.g. velocity) when there is not one value per joint."""
     arr = np.asarray(values, dtype=float).reshape(-1)
     if arr.size != len(order):
-        raise InputError(f'needs {len(order)} values (one per joint), got {arr.size}')
+        where = f'point {point}: {name} ' if name else ''
+        raise InputError(f'{where}needs {len(order)} values (one per joint), got {arr.size}')
     return arr[order]

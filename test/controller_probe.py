@@ -73,14 +73,16 @@ class ControllerGraph:
                 return msg
         return None
 
-    def trajectory(self, names: Sequence[str], points: Sequence[tuple[float, Any, Any]],
+    def trajectory(self, names: Sequence[str], points: Sequence[tuple[Any, ...]],
                    start_ns: int = 0) -> None:
-        """Send a JointTrajectory: points as (time_from_start s, positions, velocities)."""
+        """Send a JointTrajectory: points as (time_from_start s, positions, velocities[,
+        accelerations])."""
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
         msg = JointTrajectory(joint_names=list(names))
         msg.header.stamp = stamp(start_ns)
-        for t, pos, vel in points:
-            p = JointTrajectoryPoint(positions=list(pos), velocities=list(vel))
+        for t, pos, vel, *acc in points:
+            p = JointTrajectoryPoint(positions=list(pos), velocities=list(vel),
+                                     accelerations=list(acc[0]) if acc else [])
             p.time_from_start.sec, p.time_from_start.nanosec = int(t), int(round(
                 (t - int(t)) * 1e9))
             msg.points.append(p)
