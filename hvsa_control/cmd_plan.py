@@ -24,7 +24,7 @@ is sent at ``at - lead`` too, still stamped ``at``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 from typing import Final, Sequence, TYPE_CHECKING, Union
 
@@ -38,7 +38,7 @@ from hvsa_control.moves import check_profile, DEFAULT_PROFILE
 from hvsa_control.reference import Waypoint
 
 if TYPE_CHECKING:
-    from hvsa_control.scenario import Scenario, TimelineEvent
+    from hvsa_control.scenario import PretensionEvent, Scenario, TorqueEvent, TrajectoryEvent
 
 #: Node names of the two hvsa executables (relative to the namespace).
 CONTROLLER_NODE: Final = topics.CONTROLLER_NODE
@@ -405,23 +405,45 @@ class PlayPlan:
         return any(isinstance(s.command, TorqueCommand) for s in self.steps)
 
 
-def _event_command(event: TimelineEvent, at_ns: int, joint_names: tuple[str, ...]
-                   ) -> tuple[Setpoint, tuple[ParameterSetting, ...]]:
-    if event.trajectory is not None:
-        traj = event.trajectory
-        point = TrajectoryPoint(to_ns(traj.duration), tuple(float(v) for v in traj.goal))
-        return (TrajectoryCommand(joint_names, (point,), at_ns, traj.profile),
-                (ParameterSetting(CONTROLLER_NODE, TRAJECTORY_PROFILE, traj.profile),))
-    if event.pretension is not None:
-        pre = event.pretension
-        return (PretensionCommand(tuple(float(v) for v in pre.value), pre.ramp),
-                (ParameterSetting(CONTROLLER_NODE, PRETENSION_RAMP, pre.ramp),))
-    assert event.external_torque is not None
-    tau = event.external_torque
-    tc = tau.time_constant
-    return (TorqueCommand(joint_names, tuple(float(v) for v in tau.value), at_ns, tc),
+@dataclass
+class _PlayTimeline:
+    """The timeline as ``hvsa_cmd play`` sends it: per event, in time order, its index, time
+    (ns), command and the parameters to set first. Ramps and time constants outside the
+    ranges the nodes declare are refused (BadArgument naming ``SCENARIO``)."""
+
+    names: tuple[str, ...]
+    events: list[tuple[int, int, Setpoint, tuple[ParameterSetting, ...]]] = field(
+        default_factory=list)
+
+    def pretension(self, index: int, at: float, event: PretensionEvent) -> None:
+        _in_range(index, 'pretension.ramp', event.ramp, PRETENSION_RAMP_RANGE)
+        self.events.append((index, to_ns(at), PretensionCommand(
+            tuple(float(v) for v in event.value), event.ramp),
+            (ParameterSetting(CONTROLLER_NODE, PRETENSION_RAMP, event.ramp),)))
+
+    def trajectory(self, index: int, at: float, event: TrajectoryEvent) -> None:
+        at_ns = to_ns(at)
+        point = TrajectoryPoint(to_ns(event.duration), tuple(float(v) for v in event.goal))
+        self.events.append((index, at_ns, TrajectoryCommand(
+            self.names, (point,), at_ns, event.profile),
+            (ParameterSetting(CONTROLLER_NODE, TRAJECTORY_PROFILE, event.profile),)))
+
+    def external_torque(self, index: int, at: float, event: TorqueEvent) -> None:
+        tc = event.time_constant
+        _in_range(index, 'external_torque.time_constant', tc, TORQUE_TIME_CONSTANT_RANGE)
+        at_ns = to_ns(at)
+        self.events.append((index, at_ns, TorqueCommand(
+            self.names, tuple(float(v) for v in event.value), at_ns, tc),
             (ParameterSetting(CONTROLLER_NODE, TORQUE_TIME_CONSTANT, tc),
-             ParameterSetting(SIM_NODE, TORQUE_TIME_CONSTANT, tc)))
+             ParameterSetting(SIM_NODE, TORQUE_TIME_CONSTANT, tc))))
+
+
+def _in_range(index: int, key: str, value: float, bounds: tuple[float, float]) -> None:
+    """Refuse a ramp or time constant outside the range the nodes declare for it."""
+    low, high = bounds
+    if not low <= value <= high:
+        raise BadArgument('SCENARIO', f'timeline[{index}].{key} = {value:g} s is outside '
+                          f'[{low:g}, {high:g}] s, the range the nodes accept for it')
 
 
 def play_plan(scenario: Scenario, lead: float | str = 0.0,
@@ -450,19 +472,18 @@ def play_plan(scenario: Scenario, lead: float | str = 0.0,
     if scenario.duration > max_time:
         raise BadArgument('SCENARIO', f'runs {scenario.duration:g} s, longer than --max-time '
                           f'{max_time:g} s')
-    _check_parameter_ranges(scenario)
+    timeline = _PlayTimeline(tuple(scenario.plant.joint_names))
+    scenario.replay(timeline)
     end_ns = to_ns(scenario.duration)
-    names = tuple(scenario.plant.joint_names)
     dry = scenario.build_controller(with_timeline=False)
     immediate: list[PlanStep] = []
     pending: list[PlanStep] = []
     skipped: list[str] = []
-    for index, event in sorted(enumerate(scenario.timeline), key=lambda item: item[1].at):
-        at_ns = to_ns(event.at)
-        command, parameters = _event_command(event, at_ns, names)
+    for index, at_ns, command, parameters in timeline.events:
         if at_ns > end_ns:
-            skipped.append(f'timeline[{index}] ({command_kind(command)} at {event.at} s) '
-                           f'is after the end of the run ({scenario.duration} s)')
+            skipped.append(f'timeline[{index}] ({command_kind(command)} at '
+                           f'{scenario.timeline[index].at} s) is after the end of the run '
+                           f'({scenario.duration} s)')
             continue
         waits = isinstance(command, PretensionCommand) and at_ns > 0
         note = ''
@@ -478,22 +499,6 @@ def play_plan(scenario: Scenario, lead: float | str = 0.0,
                         parameters, note)
         (pending if waits else immediate).append(step)
     return PlayPlan(scenario.name, tuple(immediate + pending), end_ns, tuple(skipped))
-
-
-def _check_parameter_ranges(scenario: Scenario) -> None:
-    """Refuse ramps and time constants outside the ranges the nodes declare for them."""
-    for index, event in enumerate(scenario.timeline):
-        if event.pretension is not None:
-            key, value = 'pretension.ramp', event.pretension.ramp
-            low, high = PRETENSION_RAMP_RANGE
-        elif event.external_torque is not None:
-            key, value = 'external_torque.time_constant', event.external_torque.time_constant
-            low, high = TORQUE_TIME_CONSTANT_RANGE
-        else:
-            continue
-        if not low <= value <= high:
-            raise BadArgument('SCENARIO', f'timeline[{index}].{key} = {value:g} s is outside '
-                              f'[{low:g}, {high:g}] s, the range the nodes accept for it')
 
 
 def command_kind(command: Setpoint) -> str:

@@ -253,18 +253,17 @@ class ControllerNode(Node):
             output_limits=output, first_period=base.control_period)
         completed = {k: v for k, v in self.gain_params.items()
                      if k not in given and v != scenario_gains[k]}
-        ramp = next((e.pretension.ramp for e in sorted(base.timeline, key=lambda e: e.at)
-                     if e.pretension is not None), 1.0)
-        tc = next((e.external_torque.time_constant for e in sorted(
-            base.timeline, key=lambda e: e.at) if e.external_torque is not None), 0.0)
+        first_pretension, first_torque = base.first('pretension'), base.first('external_torque')
+        ramp = first_pretension.ramp if first_pretension else 1.0
+        tc = first_torque.time_constant if first_torque else 0.0
         self.controller.pretension_ramp = self._declare(
             'pretension_ramp_time', ramp, 's; ramp of a pretension change',
             limits=float_range(1e-3, 600.0))
         self.controller.torque_time_constant = self._declare(
             'external_torque_time_constant', tc, 's; filter of external-torque steps',
             limits=float_range(0.0, 10.0))
-        profile = next((e.trajectory.profile for e in sorted(base.timeline, key=lambda e: e.at)
-                        if e.trajectory is not None), DEFAULT_PROFILE)
+        first_move = base.first('trajectory')
+        profile = first_move.profile if first_move else DEFAULT_PROFILE
         self.trajectory_profile = self._declare(
             'trajectory_profile', profile, 'shape of the trajectories that arrive from now on: '
             'c4 (C^4 spline through the points) or rectangular_velocity (constant velocity '

@@ -22,9 +22,10 @@ A trajectory event may name its shape, ``profile: c4`` (the default) or
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping, Protocol
 
 import numpy as np
 
@@ -251,9 +252,26 @@ class TorqueEvent:
     time_constant: float = 0.01     # s, first-order filter (0: plain step)
 
 
+class TimelineSink(Protocol):
+    """What consumes a timeline (:meth:`Scenario.replay`): one method per kind of event.
+
+    The offline controller, the offline simulator and ``hvsa_cmd play`` each implement it, so
+    a new kind of event is added here once and every consumer must take it.
+    """
+
+    def pretension(self, index: int, at: float, event: PretensionEvent) -> None:
+        """Timeline entry ``index`` at ``at`` s is a pretension change."""
+
+    def trajectory(self, index: int, at: float, event: TrajectoryEvent) -> None:
+        """... a move of the link reference."""
+
+    def external_torque(self, index: int, at: float, event: TorqueEvent) -> None:
+        """... an external torque step."""
+
+
 @dataclass(frozen=True)
 class TimelineEvent:
-    """One reference change at time ``at``: exactly one of the three kinds.
+    """One reference change at time ``at``: exactly one of the kinds of :data:`EVENT_KINDS`.
 
     An event after the end of the run never happens (a shortened run keeps its file).
     """
@@ -264,12 +282,24 @@ class TimelineEvent:
     external_torque: TorqueEvent | None = None
 
     def __post_init__(self) -> None:
-        kinds = [k for k in ('pretension', 'trajectory', 'external_torque')
-                 if getattr(self, k) is not None]
+        kinds = [k for k in EVENT_KINDS if getattr(self, k) is not None]
         if len(kinds) != 1:
-            raise ConfigError('at', f'an event needs exactly one of pretension, trajectory, '
-                              f'external_torque; got {kinds or "none"}')
+            raise ConfigError('at', f'an event needs exactly one of {", ".join(EVENT_KINDS)}; '
+                              f'got {kinds or "none"}')
         _time('at', self.at, positive=False)
+
+    @property
+    def kind(self) -> str:
+        """Which of :data:`EVENT_KINDS` this event is."""
+        return next(k for k in EVENT_KINDS if getattr(self, k) is not None)
+
+    def send_to(self, sink: TimelineSink, index: int) -> None:
+        """Call the sink's method for this event's kind."""
+        getattr(sink, self.kind)(index, self.at, getattr(self, self.kind))
+
+
+#: The kinds of timeline event, each a field of TimelineEvent and a method of TimelineSink.
+EVENT_KINDS = ('pretension', 'trajectory', 'external_torque')
 
 
 @dataclass(frozen=True)
@@ -411,29 +441,60 @@ class Scenario:
         controller = Controller(self.build_law(), self.controller_model(),
                                 self.plant.joint_names,
                                 self.plant.initial_state()[:len(self.plant.joint_names)])
-        if not with_timeline:
-            return controller
-        names = self.plant.joint_names
-        for i, event in sorted(enumerate(self.timeline), key=lambda item: item[1].at):
-            at = event_time(event.at)
-            try:
-                if event.pretension is not None:
-                    controller.set_pretension(at, event.pretension.value,
-                                              event.pretension.ramp)
-                elif event.trajectory is not None:
-                    controller.set_trajectory(at, at, names, [Waypoint(
-                        event.trajectory.duration, np.array(event.trajectory.goal))],
-                        event.trajectory.profile)
-                elif event.external_torque is not None:
-                    controller.set_external_torque(at, at, names, event.external_torque.value,
-                                                   event.external_torque.time_constant)
-            except InputError as exc:
-                raise ConfigError(f'timeline[{i}]', str(exc)) from None
+        if with_timeline:
+            self.replay(_ControllerTimeline(controller, self.plant.joint_names))
         return controller
+
+    def replay(self, sink: TimelineSink) -> None:
+        """Hand every timeline event to ``sink`` in time order (in file order at equal times),
+        with its index in the file."""
+        for index, event in sorted(enumerate(self.timeline), key=lambda item: item[1].at):
+            event.send_to(sink, index)
+
+    def first(self, kind: str) -> Any:
+        """The earliest event of ``kind`` (one of :data:`EVENT_KINDS`), or None."""
+        events = [e for e in sorted(self.timeline, key=lambda e: e.at) if e.kind == kind]
+        return getattr(events[0], kind) if events else None
 
     def to_mapping(self) -> dict[str, Any]:
         """A plain mapping that :func:`scenario_from_mapping` turns back into this scenario."""
         return _plain(self)
+
+
+@dataclass
+class _ControllerTimeline:
+    """The offline controller's timeline: each event applied at its time (now = start = at).
+
+    Raises:
+        ConfigError: naming ``timeline[i]``, the event the controller refused.
+    """
+
+    controller: Controller
+    names: tuple[str, ...]
+
+    def pretension(self, index: int, at: float, event: PretensionEvent) -> None:
+        with _refused_as(index):
+            self.controller.set_pretension(event_time(at), event.value, event.ramp)
+
+    def trajectory(self, index: int, at: float, event: TrajectoryEvent) -> None:
+        t = event_time(at)
+        with _refused_as(index):
+            self.controller.set_trajectory(t, t, self.names, [
+                Waypoint(event.duration, np.array(event.goal))], event.profile)
+
+    def external_torque(self, index: int, at: float, event: TorqueEvent) -> None:
+        t = event_time(at)
+        with _refused_as(index):
+            self.controller.set_external_torque(t, t, self.names, event.value,
+                                                event.time_constant)
+
+
+@contextmanager
+def _refused_as(index: int) -> Iterator[None]:
+    try:
+        yield
+    except InputError as exc:
+        raise ConfigError(f'timeline[{index}]', str(exc)) from None
 
 
 def make_law(entry: LawEntry, model: ControllerModel, gains: Any,

@@ -7,7 +7,10 @@ hvsa_sim.
 
 from __future__ import annotations
 
-from hvsa_control.scenario import event_time, Scenario
+from dataclasses import dataclass
+
+from hvsa_control.scenario import (event_time, PretensionEvent, Scenario, TorqueEvent,
+                                   TrajectoryEvent)
 from hvsa_sim.elastic_plant import ElasticJointPlant
 from hvsa_sim.plants import AntagonisticJointPlant
 from hvsa_sim.simulator import Plant, Simulator
@@ -33,9 +36,22 @@ def build_simulator(scenario: Scenario, with_timeline: bool = True) -> Simulator
         plant = AntagonisticJointPlant(scenario.plant.model())
     sim = Simulator(plant, scenario.plant.initial_state(), scenario.dt_ns, scenario.period_ns)
     if with_timeline:
-        for event in sorted(scenario.timeline, key=lambda e: e.at):
-            if event.external_torque is not None:
-                sim.set_external_torque(event_time(event.at),
-                                        event.external_torque.time_constant,
-                                        event.external_torque.value)
+        scenario.replay(_SimulatorTimeline(sim))
     return sim
+
+
+@dataclass
+class _SimulatorTimeline:
+    """The simulator's part of a timeline: the external torques act on the plant; the
+    setpoints are the controller's."""
+
+    sim: Simulator
+
+    def pretension(self, index: int, at: float, event: PretensionEvent) -> None:
+        pass
+
+    def trajectory(self, index: int, at: float, event: TrajectoryEvent) -> None:
+        pass
+
+    def external_torque(self, index: int, at: float, event: TorqueEvent) -> None:
+        self.sim.set_external_torque(event_time(at), event.time_constant, event.value)

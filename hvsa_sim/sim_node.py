@@ -186,8 +186,8 @@ class SimNode(Node):
             'min_subscribers', 1, 'stepping starts when this many readers of both state topics '
             '(and a command writer) are matched', read_only=True,
             int_limits=int_range(0, 100))
-        first_tc = next((e.external_torque.time_constant for e in sorted(
-            sc.timeline, key=lambda e: e.at) if e.external_torque is not None), 0.0)
+        first_torque = sc.first('external_torque')
+        first_tc = first_torque.time_constant if first_torque else 0.0
         self.torque_tc = self._declare('external_torque_time_constant', first_tc,
                                        's; first-order filter of external torque steps',
                                        limits=float_range(0.0, 10.0))
