@@ -7,6 +7,7 @@ an external torque, and falls at the predicted rate), and the refusals of bad ga
 
 from __future__ import annotations
 
+import math
 import pickle
 from typing import Any
 
@@ -576,6 +577,22 @@ def test_gain_matrices_must_be_symmetric_positive_definite(panda: FlexibleJointR
         joint_matrix(panda, 'gains.k_q', np.eye(6))
     with pytest.raises(ConfigError, match='gains.tolerance'):
         JointImpedance(panda, JointImpedanceGains(tolerance=0.0, hessian_samples=16))
+
+
+@pytest.mark.parametrize('gains,key', [
+    ({'tolerance': 1e-300}, 'gains.tolerance'),       # never reached: every cycle at the cap
+    ({'tolerance': math.nan}, 'gains.tolerance'),
+    ({'max_iterations': 10**9}, 'gains.max_iterations'),  # one cycle could take minutes
+    ({'max_iterations': 0}, 'gains.max_iterations'),
+    ({'max_iterations': True}, 'gains.max_iterations'),
+    ({'hessian_samples': 10**9}, 'gains.hessian_samples'),  # building would take hours
+    ({'hessian_samples': 1}, 'gains.hessian_samples'),
+])
+def test_iteration_gains_that_could_stall_the_loop_are_refused(
+        panda: FlexibleJointRobot, gains: dict[str, Any], key: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        JointImpedance(panda, JointImpedanceGains(**{'hessian_samples': 16, **gains}))
+    assert info.value.key == key
 
 
 def test_gains_pickle(panda: FlexibleJointRobot) -> None:

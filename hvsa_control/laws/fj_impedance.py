@@ -58,6 +58,11 @@ FloatArray = np.ndarray
 
 #: Factor on the sampled max ||dg/dq|| in the contraction check (sampling underestimates).
 CONTRACTION_SAFETY = 1.2
+#: Bounds of the iteration gains: at most this many g(q) evaluations per cycle, this many
+#: sampled configurations when the law is built, and no tolerance float64 cannot reach.
+MAX_ITERATIONS = 200
+MAX_HESSIAN_SAMPLES = 65536
+MIN_TOLERANCE = 1e-14
 
 
 @dataclass(frozen=True)
@@ -140,11 +145,18 @@ class JointImpedance:
         b_theta = shaped_inertia(robot, 'gains.b_theta', gains.b_theta)
         d_s = (self.transmission.damping.copy() if gains.d_s is None else
                joint_vector(robot, 'gains.d_s', gains.d_s, strict=False))
-        if not (isinstance(gains.max_iterations, int) and gains.max_iterations >= 1):
-            raise ConfigError('gains.max_iterations', f'must be a whole number >= 1, got '
-                              f'{gains.max_iterations!r}')
-        if not (float(gains.tolerance) > 0.0):
-            raise ConfigError('gains.tolerance', f'must be > 0 rad, got {gains.tolerance!r}')
+        # Upper bounds keep one cycle (and building the law) short: each iteration evaluates
+        # g(q) once, and a tolerance below what float64 resolves would never stop early.
+        for key, low, high in (('max_iterations', 1, MAX_ITERATIONS),
+                               ('hessian_samples', 16, MAX_HESSIAN_SAMPLES)):
+            value = getattr(gains, key)
+            if not (isinstance(value, int) and not isinstance(value, bool)
+                    and low <= value <= high):
+                raise ConfigError(f'gains.{key}', f'must be a whole number in [{low}, {high}], '
+                                  f'got {value!r}')
+        if not (MIN_TOLERANCE <= float(gains.tolerance) <= 1.0):
+            raise ConfigError('gains.tolerance', f'must be in [{MIN_TOLERANCE:g}, 1] rad, got '
+                              f'{gains.tolerance!r}')
         check_dissipation(robot, d_s, self.d_theta, 'gains.d_s')
         self.loop = TorqueLoop(self.transmission, robot.motors.inertia, b_theta, d_s)
         self.contraction = contraction_check(robot, self.k_q, int(gains.hessian_samples))
