@@ -10,6 +10,7 @@ cannot be written); nothing is written then.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 from pathlib import Path
@@ -84,6 +85,24 @@ def _read(name: str, complete: bool) -> BagData:
         raise ConfigError(name, f'cannot be read as a bag: {exc}') from None
 
 
+def _windows(bag: BagData, name: str, tracking: tuple[float, float] | None,
+             settle: float | None, force: float | None) -> Windows:
+    """The bag's own windows, with those the arguments give instead.
+
+    The run's end stays the bag's scenario's: a recorded graph's final state is left out as
+    in the study and the demo, so the numbers agree with theirs, and each bag keeps its length.
+    """
+    try:
+        base = windows_from_bag(bag)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(name, f'its hvsa.scenario_yaml metadata is not a scenario: '
+                          f'{exc!r:.80}') from None
+    return dataclasses.replace(
+        base, tracking=base.tracking if tracking is None else tracking,
+        settle=base.settle if settle is None else settle,
+        force_sample_time=base.force_sample_time if force is None else force)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``hvsa_analyze``; returns the exit code (see the module docstring)."""
     try:
@@ -109,22 +128,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         for bag in bags:
             for problem in bag.health.problems:
                 print(f'{PROG}: warning: {bag.path}: {problem}', file=sys.stderr)
-        try:
-            base = windows_from_bag(bags[0])
-        except (ValueError, KeyError, TypeError) as exc:
-            raise ConfigError(args.bags[0], f'its hvsa.scenario_yaml metadata is not a '
-                              f'scenario: {exc!r:.80}') from None
-        windows = Windows(
-            tracking if tracking is not None else base.tracking,
-            settle if settle is not None else base.settle,
-            force if force is not None else base.force_sample_time)
-        metrics = [compute_metrics(b, windows) for b in bags]
+        windows = [_windows(b, name, tracking, settle, force)
+                   for b, name in zip(bags, args.bags)]
+        metrics = [compute_metrics(b, w) for b, w in zip(bags, windows)]
     except HvsaError as exc:
         print(f'{PROG}: error: {exc}', file=sys.stderr)
         return 2
-    print(text_table(metrics, windows))
+    print(text_table(metrics, windows[0]))
     if markdown is not None:
-        markdown.write_text(markdown_table(metrics, windows) + '\n')
+        markdown.write_text(markdown_table(metrics, windows[0]) + '\n')
         print(f'markdown table written to {markdown}', file=sys.stderr)
     if figure is not None:
         from hvsa_control.plotting import plot_runs
