@@ -19,7 +19,7 @@ import re
 import sys
 from typing import Sequence
 
-from hvsa_control.analysis import compute_metrics, text_table
+from hvsa_control.analysis import compute_metrics, text_table, windows_from_bag
 from hvsa_control.bagio import read_bag, STORAGES
 from hvsa_control.errors import ConfigError, HvsaError
 from hvsa_control.scenario import load_scenario, Scenario, shipped_scenarios
@@ -101,7 +101,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     log = simulate(scenario, None if args.quiet else _progress)
     write_bag(log, bag_path, args.storage)
     print(f'bag written to {bag_path}', file=sys.stderr)
-    print(text_table([compute_metrics(read_bag(bag_path))]))
+    bag = read_bag(bag_path)
+    print(text_table([compute_metrics(bag)], windows_from_bag(bag)))
     if log.fault:
         print(f'FAULT: {log.fault}', file=sys.stderr)
         return 1
