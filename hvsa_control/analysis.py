@@ -61,10 +61,13 @@ class BagTransmission:
     Attributes:
         kind: ``tendon``, ``linear_elastic`` (``Transmission.kind``), or '' if unknown.
         coupling: P (n x m), m, of a tendon transmission when the scenario gives it.
+        per_joint: one spring (and one motor) per joint in joint order, as elastic joints
+            have: the spring and motor values are per joint.
     """
 
     kind: str
     coupling: FloatArray | None = None
+    per_joint: bool = False
 
 
 def scenario_mapping(bag: BagData) -> dict[str, Any]:
@@ -91,23 +94,22 @@ def transmission_of(bag: BagData) -> BagTransmission:
     link, springs = bag.series.get(topics.LINK_STATE), bag.series.get(topics.SPRING_STATE)
     n = len(link.names) if link is not None else 0
     m = len(springs.names) if springs is not None else 0
+    kind, coupling = '', None
     try:
         plant = scenario_mapping(bag).get('plant') or {}
         if plant.get('robot'):
             transmission = load_robot(str(plant['robot'])).transmission
-            coupling = getattr(transmission, 'coupling', None)
-            return BagTransmission(transmission.kind, None if coupling is None
-                                   else np.array(coupling, dtype=float))
-        if plant:
-            coupling = np.array(plant['coupling'], dtype=float)
-            return BagTransmission(TENDON, coupling if coupling.shape == (n, m) else None)
+            kind, coupling = transmission.kind, getattr(transmission, 'coupling', None)
+        elif plant:
+            kind, coupling = TENDON, plant['coupling']
+        coupling = None if coupling is None else np.array(coupling, dtype=float)
     except (HvsaError, OSError, AttributeError, KeyError, TypeError, ValueError):
-        pass  # judged by the sizes below
-    if m > n > 0:
-        return BagTransmission(TENDON)
-    if m == n > 0:
-        return BagTransmission(LINEAR_ELASTIC)
-    return BagTransmission('')
+        kind, coupling = '', None  # judged by the sizes below
+    if not kind:
+        kind = TENDON if m > n > 0 else LINEAR_ELASTIC if m == n > 0 else ''
+    if coupling is not None and coupling.shape != (n, m):
+        coupling = None
+    return BagTransmission(kind, coupling, kind == LINEAR_ELASTIC and m == n > 0)
 
 
 @dataclass(frozen=True)
@@ -142,6 +144,7 @@ class RunMetrics:
     transmission: str = ''              # BagTransmission.kind
     spring_names: tuple[str, ...] = ()
     max_abs_spring: tuple[float, ...] = ()  # N m, per spring over the run
+    springs_per_joint: bool = False     # BagTransmission.per_joint
 
     @property
     def tendon_force_at_sample(self) -> tuple[float, ...]:
@@ -152,12 +155,6 @@ class RunMetrics:
     def spring_torque_at_sample(self) -> tuple[float, ...]:
         """Joint spring torques tau_s at ``force_sample_time``, N m; () without elastic joints."""
         return self.spring_at_sample if self.transmission == LINEAR_ELASTIC else ()
-
-    @property
-    def springs_per_joint(self) -> bool:
-        """One spring per joint, in joint order (elastic joints): spring values are per joint."""
-        return (self.transmission == LINEAR_ELASTIC
-                and len(self.spring_names) == len(self.joint_names))
 
 
 def windows_from_bag(bag: BagData, fallback: Windows | None = None) -> Windows:
@@ -192,7 +189,7 @@ def compute_metrics(bag: BagData, windows: Windows | None = None) -> RunMetrics:
     diag = bag.series.get(topics.DIAGNOSTICS)
     if diag is not None:
         diag = diag.before(windows.end)
-    transmission = transmission_of(bag).kind
+    transmission = transmission_of(bag)
     # Align reference and state on the stamps both carry (same control instants).
     t, i_link, i_ref = align(link, ref)
     errors = link.position[i_link] - ref.position[i_ref]         # (K, n)
@@ -211,7 +208,7 @@ def compute_metrics(bag: BagData, windows: Windows | None = None) -> RunMetrics:
     forces = springs.effort
     positive_t = springs.t > 0.0
     k = springs.at(windows.force_sample_time)
-    tendons = transmission == TENDON and positive_t.any()
+    tendons = transmission.kind == TENDON and positive_t.any()
     return RunMetrics(
         label=bag.label,
         law=bag.custom.get('hvsa.law', '?'),
@@ -235,9 +232,10 @@ def compute_metrics(bag: BagData, windows: Windows | None = None) -> RunMetrics:
         rms_tracking_error_per_joint=rms_per_joint,
         worst_tracking_joint=link.names[worst] if worst >= 0 else '',
         deflection_joint=link.names[bent] if bent >= 0 else '',
-        transmission=transmission,
+        transmission=transmission.kind,
         spring_names=tuple(springs.names),
-        max_abs_spring=_floats(np.max(np.abs(forces), axis=0)) if forces.size else ())
+        max_abs_spring=_floats(np.max(np.abs(forces), axis=0)) if forces.size else (),
+        springs_per_joint=transmission.per_joint)
 
 
 # -- tables ------------------------------------------------------------------------------
