@@ -5,12 +5,15 @@ from pathlib import Path
 import subprocess
 import sys
 
+from figure_checks import assert_joint_panels_show, assert_same_picture, line
 import numpy as np
 import pytest
 
 from hvsa_control import topics
-from hvsa_control.analysis import compute_metrics, Windows
+from hvsa_control.analysis import compute_metrics, markdown_table, Windows
 from hvsa_control.bagio import BagError, read_bag
+from hvsa_control.model import load_robot
+from hvsa_control.plotting import build_figure, plot_runs
 from hvsa_control.scenario import load_scenario
 from hvsa_sim.runner import simulate, write_bag
 
@@ -112,8 +115,79 @@ def test_cli_runs_and_analyzes(tmp_path):
                            '--figure', str(figure), '--markdown', str(tmp_path / 't.md')],
                           capture_output=True, text=True, cwd=REPO, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert figure.stat().st_size > 10_000
     assert (tmp_path / 't.md').read_text().startswith('| run |')
+    # The file is the figure of this bag, and that figure plots the bag's series.
+    data = read_bag(bag)
+    assert_same_picture(figure, plot_runs([data], tmp_path / 'again.png'))
+    drawn = build_figure([data])
+    try:
+        assert_joint_panels_show(drawn, data)
+    finally:
+        drawn.close()
+
+
+def tendon_lines(log, bag, coupling):
+    """Panel, label and the series the figure must show for each motor of a tendon joint."""
+    theta = log.state[:, 2:4]
+    displacement = log.reference[:, 0, :] @ coupling - theta  # P^T xi1* - theta
+    for k in range(2):
+        yield 'motor_displacement', f'{bag.label}: motor_{k + 1}', displacement[:, k]
+        yield 'tendon_force', f'{bag.label}: f_t[tendon_{k + 1}]', log.force[:, k]
+        yield 'motor_torque', f'{bag.label}: u[motor_{k + 1}]', log.command[:, k]
+        column = log.diagnostic_names.index(f'z1[{k}]')
+        yield 'z1', f'{bag.label}: z1[{k}]', log.diagnostics[:, column]
+
+
+def assert_tendon_panels_show(log, bag, coupling):
+    drawn = build_figure([bag])
+    try:
+        torque = {'external_torque'} if np.any(log.external_torque != 0.0) else set()
+        assert set(drawn.panels) == {'position[joint]', 'error[joint]', 'pretension',
+                                     'tendon_force', 'motor_displacement', 'motor_torque',
+                                     'z1'} | torque
+        for panel, label, values in tendon_lines(log, bag, coupling):
+            t, y = line(drawn, panel, label)
+            np.testing.assert_allclose(t, log.t, rtol=0, atol=1e-9)  # stamps: whole ns
+            np.testing.assert_allclose(y, values, rtol=1e-12, atol=1e-15, err_msg=label)
+        _, y = line(drawn, 'pretension', f'{bag.label}: w_n[0]')
+        np.testing.assert_array_equal(y[:-1], log.pretension[:, 0])  # held to the end
+        assert_joint_panels_show(drawn, bag)
+    finally:
+        drawn.close()
+
+
+def test_the_figure_of_the_tendon_joint_shows_its_tendons_with_the_robots_coupling(runs):
+    log, path = runs['antagonistic_ii']
+    coupling = load_robot('antagonistic_joint').transmission.coupling
+    assert coupling.tolist() == [[1.0, -1.0]]
+    assert_tendon_panels_show(log, read_bag(path), coupling)
+
+
+def test_the_figure_takes_p_from_the_scenario(tmp_path):
+    """A joint pulled through P = [0.5, -1] (a parameter plant) is drawn with that P."""
+    coupling = [[0.5, -1.0]]
+    scenario = load_scenario('antagonistic_ii', {
+        'plant': {'coupling': coupling}, 'duration': 0.4, 'record_period': 1.0e-3,
+        'timeline': [{'at': 0.0, 'pretension': {'value': [20.0], 'ramp': 0.1}},
+                     {'at': 0.15, 'trajectory': {'goal': [0.02], 'duration': 0.2}}]})
+    log = simulate(scenario)
+    assert log.fault is None
+    bag = read_bag(write_bag(log, tmp_path / 'bag'))
+    assert_tendon_panels_show(log, bag, np.array(coupling))
+
+
+def test_the_paper_000_table_keeps_its_columns_and_has_no_per_joint_section(runs):
+    metrics = [compute_metrics(read_bag(runs[law][1])) for law in runs]
+    windows = Windows((0.3, 0.9), 0.1, 0.28)
+    lines = markdown_table(metrics, windows).splitlines()
+    assert len(lines) == 2 + len(metrics)
+    assert lines[0] == ('| run | law | max \\|e\\| [0.3,0.9) s (rad) | RMS e (rad) | '
+                        'deflection (rad) | f_t at t = 0.28 s (N m) | min f_t (N m) | '
+                        'max \\|delta\\| | max \\|z1\\| (rad) | wall (s) | RTF |')
+    for m, row in zip(metrics, lines[2:]):
+        assert f'| {m.max_tracking_error:.3e} |' in row  # no joint name with one joint
+        assert ', '.join(f'{f:.4f}' for f in m.tendon_force_at_sample) in row
+        assert 'n/a' not in row
 
 
 def test_align_pairs_series_recorded_at_different_rates():
