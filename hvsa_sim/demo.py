@@ -42,6 +42,7 @@ from hvsa_sim.runner import simulate, write_bag
 NAMESPACE = '/hvsa'
 LAWS = ('antagonistic_ii', 'antagonistic_pd')
 PAPER_PERIOD = 1e-4  # s, paper 000 Sec. V
+FIGURE_TITLE = 'Paper 000 study on the ROS graph (lockstep), I&I vs. motor PD'
 METRIC_FIELDS = ('max_tracking_error', 'rms_tracking_error', 'deflection', 'min_tendon_force',
                  'max_abs_delta', 'max_abs_z1')
 
@@ -277,8 +278,7 @@ def run_demo(out: Path, laws: Sequence[str], storage: str, control_period: float
     windows = windows_from_bag(ros_bags[laws[0]])
 
     from hvsa_control.plotting import plot_runs
-    plot_runs(list(ros_bags.values()), out / 'demo.png',
-              'Paper 000 study on the ROS graph (lockstep), I&I vs. motor PD')
+    plot_runs(list(ros_bags.values()), out / 'demo.png', FIGURE_TITLE)
     report = ['# hvsa demo: paper-000 study on the ROS 2 graph', '',
               f'Lockstep, control period {load_scenario(str(paths[laws[0]])).control_period} s; '
               'bags in `bags/`, the offline runs of the same scenarios in `offline/`, process '

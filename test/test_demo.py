@@ -4,6 +4,11 @@ from pathlib import Path
 import subprocess
 import sys
 
+from figure_checks import assert_joint_panels_show, assert_same_picture
+
+from hvsa_control.bagio import read_bag
+from hvsa_control.plotting import build_figure, plot_runs
+from hvsa_sim.demo import FIGURE_TITLE
 from ros_helpers import claim_domain_id, ros_env
 
 REPO = Path(__file__).resolve().parent.parent
@@ -23,7 +28,16 @@ def test_demo_runs_the_graph_and_matches_the_offline_run(tmp_path):
     assert 'PASS: antagonistic_ii: the recorder lost nothing' in report
     assert (out / 'bags' / 'antagonistic_ii' / 'metadata.yaml').is_file()
     assert (out / 'offline' / 'antagonistic_ii' / 'metadata.yaml').is_file()
-    assert (out / 'demo.png').stat().st_size > 10_000
+    # demo.png is the figure of the recorded bag, and that figure plots the bag's series.
+    bag = read_bag(out / 'bags' / 'antagonistic_ii')
+    assert_same_picture(out / 'demo.png', plot_runs([bag], tmp_path / 'again.png',
+                                                    FIGURE_TITLE))
+    drawn = build_figure([bag])
+    try:
+        assert_joint_panels_show(drawn, bag)
+        assert {'pretension', 'external_torque', 'motor_displacement'} <= set(drawn.panels)
+    finally:
+        drawn.close()
     assert str(out.resolve()) in proc.stdout
 
 
