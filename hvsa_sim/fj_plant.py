@@ -21,9 +21,9 @@ from typing import Callable
 
 import numpy as np
 
-from hvsa_control.laws.base import MeasuredState
 from hvsa_control.model.dynamics import accelerations, Energy, energy, power_in
 from hvsa_control.model.robot import FlexibleJointRobot
+from hvsa_sim.plants import StackedStatePlant
 
 FloatArray = np.ndarray
 TorqueSignal = Callable[[float], FloatArray]
@@ -42,7 +42,7 @@ class FlexibleJointOutputs:
     motor_load: FloatArray
 
 
-class FlexibleJointPlant:
+class FlexibleJointPlant(StackedStatePlant):
     """Flexible-joint robot dynamics for the integrator.
 
     Args:
@@ -72,20 +72,6 @@ class FlexibleJointPlant:
         self._a = a
         self._aw = np.vstack((a, self._w)) if self._w is not None else a
         self._zero_tau = np.zeros(n)
-
-    @property
-    def state_size(self) -> int:
-        return 2 * (self.n + self.m)
-
-    def pack(self, q: FloatArray, qd: FloatArray, theta: FloatArray,
-             theta_d: FloatArray) -> FloatArray:
-        """Stack (q, qd, theta, theta_d) into one state vector."""
-        return np.concatenate((q, qd, theta, theta_d)).astype(float)
-
-    def unpack(self, x: FloatArray) -> MeasuredState:
-        """Views of the stacked state as a MeasuredState (no copy)."""
-        n, m = self.n, self.m
-        return MeasuredState(x[:n], x[n:2 * n], x[2 * n:2 * n + m], x[2 * n + m:])
 
     def derivative(self, x: FloatArray, u: FloatArray, tau_ext: FloatArray) -> FloatArray:
         """dx/dt for motor torques u (N m, m) and external link torques tau_ext (N m, n).

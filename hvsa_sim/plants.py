@@ -104,7 +104,35 @@ class Brake:
                 - self.gains.damping * theta_d)
 
 
-class AntagonisticJointPlant:
+class StackedStatePlant:
+    """The state layout every plant shares: ``x = (q, qd, theta, theta_d)`` in one vector.
+
+    n link entries for q and qd, m motor entries for theta and theta_d (rad, rad/s, rad,
+    rad/s). A plant sets ``n`` and ``m`` in its constructor.
+    """
+
+    #: Number of joints (links).
+    n: int
+    #: Number of motors.
+    m: int
+
+    @property
+    def state_size(self) -> int:
+        """Entries of the stacked state, 2 (n + m)."""
+        return 2 * (self.n + self.m)
+
+    def pack(self, q: FloatArray, qd: FloatArray, theta: FloatArray,
+             theta_d: FloatArray) -> FloatArray:
+        """Stack (q, qd, theta, theta_d) into one state vector."""
+        return np.concatenate((q, qd, theta, theta_d)).astype(float)
+
+    def unpack(self, x: FloatArray) -> MeasuredState:
+        """Views of the stacked state as a MeasuredState (no copy)."""
+        n, m = self.n, self.m
+        return MeasuredState(x[:n], x[n:2 * n], x[2 * n:2 * n + m], x[2 * n + m:])
+
+
+class AntagonisticJointPlant(StackedStatePlant):
     """Antagonistic tendon joint with exponential tendons and viscous motor friction.
 
     Args:
@@ -147,20 +175,6 @@ class AntagonisticJointPlant:
         self._b_u[2 * n + m:] = np.diag(self._inv_motor)
         self._b_tau = np.zeros((size, n))
         self._b_tau[n:2 * n] = self._m_inv
-
-    @property
-    def state_size(self) -> int:
-        return 2 * (self.n + self.m)
-
-    def pack(self, q: FloatArray, qd: FloatArray, theta: FloatArray,
-             theta_d: FloatArray) -> FloatArray:
-        """Stack (q, qd, theta, theta_d) into one state vector."""
-        return np.concatenate((q, qd, theta, theta_d)).astype(float)
-
-    def unpack(self, x: FloatArray) -> MeasuredState:
-        """Views of the stacked state as a MeasuredState (no copy)."""
-        n, m = self.n, self.m
-        return MeasuredState(x[:n], x[n:2 * n], x[2 * n:2 * n + m], x[2 * n + m:])
 
     def derivative(self, x: FloatArray, u: FloatArray, tau_ext: FloatArray) -> FloatArray:
         """dx/dt for state x, motor torques u (N m) and external link torque tau_ext (N m).
