@@ -420,6 +420,39 @@ class StateFeedbackGains(RobotGains):
         return shaping, feedback
 
 
+class ShapedFeedbackLaw:
+    """What laws 2 and 3 build from their gains: eq. (8)'s torque loop and eq. (10)'s PD.
+
+    Refuses a robot without linear elastic joints, resolves the gains (either
+    parameterisation) and checks the dissipation condition (eq. 55, see the module docstring).
+
+    Args:
+        robot: the controller's model.
+        gains: StateFeedbackGains (either parameterisation).
+
+    Attributes:
+        transmission: the model's springs (K, D).
+        shaping, feedback: the gains of eqs. (8)/(10) and of eq. (4), per joint.
+        loop: eq. (8) for this robot.
+        k_theta, d_theta: K_theta and D_theta as diagonal matrices.
+        data: the law's scratch data of the robot model.
+    """
+
+    name: ClassVar[str]
+
+    def __init__(self, robot: FlexibleJointRobot, gains: StateFeedbackGains) -> None:
+        self.transmission = require_linear_elastic(robot, self.name)
+        self.robot = robot
+        self.gains = gains
+        self.shaping, self.feedback = gains.resolve(robot)
+        self.loop = TorqueLoop(self.transmission, robot.motors.inertia, self.shaping.b_theta,
+                               self.shaping.d_s)
+        self.k_theta = np.diag(self.shaping.k_theta)
+        self.d_theta = np.diag(self.shaping.d_theta)
+        check_dissipation(robot, self.shaping.d_s, self.d_theta, 'gains.d_s')
+        self.data = robot.create_data()
+
+
 # -- storage function of eq. (11)/(52) ------------------------------------------------------
 
 

@@ -18,10 +18,10 @@ from __future__ import annotations
 import numpy as np
 
 from hvsa_control.laws.base import Command, ensure_finite, MeasuredState, register_law
-from hvsa_control.laws.fj_common import (check_dissipation, check_reference, external_power,
-                                         PASSIVITY_NAMES, per_joint_names, regulation_storage,
-                                         require_linear_elastic, shaped_dissipation, stack,
-                                         StateFeedbackGains, TorqueLoop)
+from hvsa_control.laws.fj_common import (check_reference, external_power, PASSIVITY_NAMES,
+                                         per_joint_names, regulation_storage,
+                                         shaped_dissipation, ShapedFeedbackLaw, stack,
+                                         StateFeedbackGains)
 from hvsa_control.model.robot import FlexibleJointRobot
 from hvsa_control.trajectories import Reference
 
@@ -30,7 +30,7 @@ FloatArray = np.ndarray
 
 @register_law('fj_state_feedback', StateFeedbackGains,
               'torque feedback as motor-inertia shaping plus motor PD, paper 003 eqs. 4-10')
-class StateFeedback:
+class StateFeedback(ShapedFeedbackLaw):
     """Eq. (8) with eq. (10) for a robot with linear elastic joints.
 
     Args:
@@ -41,16 +41,7 @@ class StateFeedback:
     name = 'fj_state_feedback'
 
     def __init__(self, robot: FlexibleJointRobot, gains: StateFeedbackGains) -> None:
-        self.transmission = require_linear_elastic(robot, self.name)
-        self.robot = robot
-        self.gains = gains
-        self.shaping, self.feedback = gains.resolve(robot)
-        self.loop = TorqueLoop(self.transmission, robot.motors.inertia, self.shaping.b_theta,
-                               self.shaping.d_s)
-        self.k_theta = np.diag(self.shaping.k_theta)
-        self.d_theta = np.diag(self.shaping.d_theta)
-        check_dissipation(robot, self.shaping.d_s, self.d_theta, 'gains.d_s')
-        self.data = robot.create_data()
+        super().__init__(robot, gains)
         self._k = self.transmission.stiffness
         self._kt = self.shaping.k_theta
         self._dt = self.shaping.d_theta

@@ -40,10 +40,10 @@ import numpy as np
 
 from hvsa_control.errors import LawDomainError
 from hvsa_control.laws.base import Command, ensure_finite, MeasuredState, register_law
-from hvsa_control.laws.fj_common import (check_dissipation, check_reference, external_power,
-                                         PASSIVITY_NAMES, per_joint_names, regulation_storage,
-                                         require_linear_elastic, shaped_dissipation, stack,
-                                         StateFeedbackGains, TorqueLoop)
+from hvsa_control.laws.fj_common import (check_reference, external_power, PASSIVITY_NAMES,
+                                         per_joint_names, regulation_storage,
+                                         shaped_dissipation, ShapedFeedbackLaw, stack,
+                                         StateFeedbackGains)
 from hvsa_control.model.robot import FlexibleJointRobot
 from hvsa_control.trajectories import Reference
 
@@ -74,7 +74,7 @@ def shifted_reference(q: FloatArray, h: float) -> FloatArray:
 
 @register_law('fj_tracking', TrackingGains,
               'torque feedback, motor PD and trajectory feed-forward, paper 003 eqs. 16-19')
-class TrackingFeedForward:
+class TrackingFeedForward(ShapedFeedbackLaw):
     """Tracking controller of Sec. 3.5 for a robot with linear elastic joints.
 
     Args:
@@ -85,16 +85,7 @@ class TrackingFeedForward:
     name = 'fj_tracking'
 
     def __init__(self, robot: FlexibleJointRobot, gains: TrackingGains) -> None:
-        self.transmission = require_linear_elastic(robot, self.name)
-        self.robot = robot
-        self.gains = gains
-        self.shaping, self.feedback = gains.resolve(robot)
-        self.loop = TorqueLoop(self.transmission, robot.motors.inertia, self.shaping.b_theta,
-                               self.shaping.d_s)
-        self.k_theta = np.diag(self.shaping.k_theta)
-        self.d_theta = np.diag(self.shaping.d_theta)
-        check_dissipation(robot, self.shaping.d_s, self.d_theta, 'gains.d_s')
-        self.data = robot.create_data()
+        super().__init__(robot, gains)
         k, d = self.transmission.stiffness, self.transmission.damping
         self._k = k
         self._damped = d > 0.0
