@@ -38,7 +38,7 @@ dV/dt is eq. (54)'s. Symbols as in :mod:`hvsa_control.laws.fj_common`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -128,7 +128,7 @@ class JointImpedance:
             out of range.
     """
 
-    name = 'fj_impedance'
+    name: ClassVar[str] = 'fj_impedance'
 
     def __init__(self, robot: FlexibleJointRobot, gains: JointImpedanceGains) -> None:
         self.transmission = require_linear_elastic(robot, self.name)

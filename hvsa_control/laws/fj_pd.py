@@ -13,7 +13,7 @@ theta = theta_des. Under a constant tau_ext the link-side stiffness is position 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -50,7 +50,7 @@ class MotorPDGravity:
         gains: MotorPDGravityGains.
     """
 
-    name = 'fj_pd'
+    name: ClassVar[str] = 'fj_pd'
 
     def __init__(self, robot: FlexibleJointRobot, gains: MotorPDGravityGains) -> None:
         self.transmission = require_linear_elastic(robot, self.name)

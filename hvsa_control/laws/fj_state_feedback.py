@@ -15,6 +15,8 @@ only ``Reference.q[0]`` is used.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 
 from hvsa_control.laws.base import Command, ensure_finite, MeasuredState, register_law
@@ -38,7 +40,7 @@ class StateFeedback(ShapedFeedbackLaw):
         gains: StateFeedbackGains (either parameterisation).
     """
 
-    name = 'fj_state_feedback'
+    name: ClassVar[str] = 'fj_state_feedback'
 
     def __init__(self, robot: FlexibleJointRobot, gains: StateFeedbackGains) -> None:
         super().__init__(robot, gains)

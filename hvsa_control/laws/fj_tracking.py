@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import ClassVar
 
 import numpy as np
 
@@ -82,7 +83,7 @@ class TrackingFeedForward(ShapedFeedbackLaw):
         gains: TrackingGains (either parameterisation).
     """
 
-    name = 'fj_tracking'
+    name: ClassVar[str] = 'fj_tracking'
 
     def __init__(self, robot: FlexibleJointRobot, gains: TrackingGains) -> None:
         super().__init__(robot, gains)

@@ -47,7 +47,7 @@ from typing import Any, ClassVar, Sequence
 
 import numpy as np
 
-from hvsa_control.laws.base import Command, ensure_finite, MeasuredState
+from hvsa_control.laws.base import Command, ensure_finite, Law, MeasuredState
 from hvsa_control.laws.fj_common import (check_reference, FeedbackGains, joint_vector,
                                          per_joint_names, require_linear_elastic,
                                          shaping_from_feedback, ShapingGains, stack)
@@ -61,9 +61,6 @@ from hvsa_sim.studies.signals import (closed_loop_matrix, matrix_pencil, ModalFi
                                       nearest, oscillation_estimate, OscillationEstimate)
 
 FloatArray = np.ndarray
-#: A control law (the :class:`~hvsa_control.laws.base.Law` protocol; the shipped laws declare
-#: ``name`` as a plain class attribute, which mypy does not match with the protocol's ClassVar).
-LawLike = Any
 
 ROBOT = 'lwr_joint2'
 #: The move (the paper gives none): 0.5 rad at 0.5 rad/s, starting at t = 0.1 s.
@@ -194,7 +191,7 @@ class Quiet:
 
     name: ClassVar[str] = 'quiet'
 
-    def __init__(self, law: LawLike) -> None:
+    def __init__(self, law: Law) -> None:
         self.law = law
 
     @property
@@ -206,7 +203,7 @@ class Quiet:
         return Command(self.law.compute(t, state, reference, False).u, np.zeros(0))
 
 
-def build_controller(robot: FlexibleJointRobot, row: Table1Row) -> LawLike:
+def build_controller(robot: FlexibleJointRobot, row: Table1Row) -> Law:
     """The controller of one Table 1 row: eqs. (19)+(8), or its B_theta = B form for a PD."""
     if row.torque_feedback:
         return TrackingFeedForward(robot, TrackingGains(k_p=row.k_p, k_d=row.k_d, k_t=row.k_t,

@@ -38,13 +38,13 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hvsa_control.laws.base import MeasuredState
+from hvsa_control.laws.base import Law, MeasuredState
 from hvsa_control.laws.fj_impedance import JointImpedance, JointImpedanceGains
 from hvsa_control.laws.fj_pd import MotorPDGravity, MotorPDGravityGains
 from hvsa_control.model import FlexibleJointRobot, load_robot
 from hvsa_sim.fj_plant import FlexibleJointPlant
 from hvsa_sim.fj_run import constant_reference, run_closed_loop
-from hvsa_sim.studies.p003_fig4 import LawLike, Quiet
+from hvsa_sim.studies.p003_fig4 import Quiet
 
 FloatArray = np.ndarray
 
@@ -96,7 +96,7 @@ class StaticRest:
     iterations: int
 
 
-def rest_point(robot: FlexibleJointRobot, law: LawLike, q_des: FloatArray, tau_ext: FloatArray,
+def rest_point(robot: FlexibleJointRobot, law: Law, q_des: FloatArray, tau_ext: FloatArray,
                guess: tuple[FloatArray, FloatArray] | None = None) -> StaticRest:
     """Solve the rest equations of plant + law by Newton's method (see the module docstring).
 
@@ -250,7 +250,7 @@ def _reset(law: Any) -> None:
         law.reset()
 
 
-def static_stiffness(robot: FlexibleJointRobot, law: LawLike, q_des: FloatArray,
+def static_stiffness(robot: FlexibleJointRobot, law: Law, q_des: FloatArray,
                      pushes: FloatArray) -> tuple[FloatArray, StaticRest, float]:
     """(K_meas by central differences of static rest points, the unpushed rest, max residual)."""
     n = robot.n
@@ -267,7 +267,7 @@ def static_stiffness(robot: FlexibleJointRobot, law: LawLike, q_des: FloatArray,
     return np.linalg.inv(compliance), base, worst
 
 
-def simulate_to_rest(plant: FlexibleJointPlant, law: LawLike, q_des: FloatArray, x0: FloatArray,
+def simulate_to_rest(plant: FlexibleJointPlant, law: Law, q_des: FloatArray, x0: FloatArray,
                      push: FloatArray, dt: float) -> tuple[FloatArray, float, float]:
     """Run the closed loop under a constant push until it is still.
 
@@ -288,7 +288,7 @@ def simulate_to_rest(plant: FlexibleJointPlant, law: LawLike, q_des: FloatArray,
     return x, speed, elapsed
 
 
-def simulated_stiffness(robot: FlexibleJointRobot, law: LawLike, name: str, configuration: str,
+def simulated_stiffness(robot: FlexibleJointRobot, law: Law, name: str, configuration: str,
                         q_des: FloatArray, pushes: FloatArray, expected: FloatArray,
                         dt: float = SIM_DT,
                         joints: Sequence[int] | None = None) -> SimulatedStiffness:

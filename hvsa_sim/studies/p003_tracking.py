@@ -30,6 +30,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from hvsa_control.laws.base import Law
 from hvsa_control.laws.fj_common import StateFeedbackGains
 from hvsa_control.laws.fj_pd import MotorPDGravity, MotorPDGravityGains
 from hvsa_control.laws.fj_state_feedback import StateFeedback
@@ -39,7 +40,7 @@ from hvsa_control.reference import LinkTrajectory, Waypoint
 from hvsa_control.trajectories import Reference
 from hvsa_sim.fj_plant import FlexibleJointPlant
 from hvsa_sim.fj_run import run_closed_loop
-from hvsa_sim.studies.p003_fig4 import LawLike, Quiet
+from hvsa_sim.studies.p003_fig4 import Quiet
 
 FloatArray = np.ndarray
 
@@ -77,7 +78,7 @@ def table1_gains(robot: FlexibleJointRobot) -> dict[str, Any]:
             'fj_tracking': TrackingGains(**feedback)}
 
 
-def build_law(robot: FlexibleJointRobot, name: str) -> LawLike:
+def build_law(robot: FlexibleJointRobot, name: str) -> Law:
     gains = table1_gains(robot)[name]
     if name == 'fj_pd':
         return MotorPDGravity(robot, gains)
