@@ -26,7 +26,7 @@ The fixture :func:`ros_context` is registered in ``test/conftest.py``.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, ExitStack
 from dataclasses import dataclass, field
 import fcntl
 import itertools
@@ -343,6 +343,77 @@ def ros_process(
             yield RosProcess(popen, log_path)
         finally:
             _terminate(popen, kill_timeout)
+
+
+@dataclass
+class LockstepGraph:
+    """The processes :func:`lockstep_graph` runs, and the CPU hogs loading the machine."""
+
+    recorder: RosProcess
+    controller: RosProcess
+    sim: RosProcess
+    hogs: list[subprocess.Popen[bytes]]
+
+
+def _params(values: Mapping[str, object]) -> list[str]:
+    return [arg for name, value in values.items() for arg in ('-p', f'{name}:={value}')]
+
+
+@contextmanager
+def lockstep_graph(
+    scenario: Path,
+    bag: Path,
+    *,
+    env: Mapping[str, str],
+    log_dir: Path,
+    namespace: str = '/hvsa',
+    min_subscribers: int = 3,
+    recorder_params: Mapping[str, object] | None = None,
+    controller_params: Mapping[str, object] | None = None,
+    sim_params: Mapping[str, object] | None = None,
+    hogs: int = 0,
+    ready_timeout: float = 20.0,
+) -> Iterator[LockstepGraph]:
+    """Run the recorder, the controller and the simulator in lockstep for the ``with`` block.
+
+    All three load ``scenario``; the recorder writes ``bag``, the controller runs on the
+    simulator's clock with ``confirm_delivery``, and the simulator waits for
+    ``min_subscribers`` readers of each state topic before its first step (the recorder and
+    the controller are two: the test's own subscriptions make the third and so release it).
+    Each process has started (logged its start-up line) when the block begins; at exit each
+    one still running is stopped as :func:`ros_process` does, in the reverse order of their
+    start, and then the hogs.
+
+    Args:
+        scenario: scenario file for all three.
+        bag: the recorder's ``output``.
+        env: complete environment (see :func:`ros_env`).
+        log_dir: receives ``recorder.log``, ``controller.log`` and ``sim.log``.
+        namespace: of all three nodes.
+        min_subscribers: the simulator's ``min_subscribers``.
+        recorder_params, controller_params, sim_params: further ROS parameters of each, by
+            name.
+        hogs: CPU hogs (:func:`cpu_hogs`) started before the processes and run throughout.
+        ready_timeout: how long each may take to start (s).
+    """
+    ros_args = ['--ros-args', '-r', f'__ns:={namespace}', '-p', f'scenario:={scenario}']
+    with ExitStack() as stack:
+        loads = stack.enter_context(cpu_hogs(hogs))
+        recorder = stack.enter_context(ros_process(
+            'hvsa_control.recorder_node', *ros_args, '-p', f'output:={bag}',
+            *_params(recorder_params or {}), env=env, log_path=log_dir / 'recorder.log'))
+        controller = stack.enter_context(ros_process(
+            'hvsa_control.controller_node', *ros_args, '-p', 'use_sim_time:=true',
+            '-p', 'confirm_delivery:=true', *_params(controller_params or {}), env=env,
+            log_path=log_dir / 'controller.log'))
+        sim = stack.enter_context(ros_process(
+            'hvsa_sim.sim_node', *ros_args, '-p', 'mode:=lockstep',
+            '-p', f'min_subscribers:={min_subscribers}', *_params(sim_params or {}), env=env,
+            log_path=log_dir / 'sim.log'))
+        recorder.wait_for_log('recording', timeout=ready_timeout)
+        controller.wait_for_log('law ', timeout=ready_timeout)
+        sim.wait_for_log('lockstep', timeout=ready_timeout)
+        yield LockstepGraph(recorder, controller, sim, loads)
 
 
 def _terminate(popen: subprocess.Popen[bytes], kill_timeout: float) -> None:

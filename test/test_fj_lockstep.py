@@ -19,7 +19,7 @@ from hvsa_control.bagio import read_bag
 from hvsa_control.ros_io import joint_state, SETPOINT, stamp, STREAM
 from hvsa_control.scenario import load_scenario
 from hvsa_sim.runner import simulate, write_bag
-from ros_helpers import ros_process, wait_for_subscriptions
+from ros_helpers import lockstep_graph, wait_for_subscriptions
 
 REPO = Path(__file__).resolve().parent.parent
 STEPS = 200  # 0.2 s at 1 ms
@@ -84,20 +84,8 @@ def test_a_003_law_in_lockstep_equals_its_offline_run(ros_context, tmp_path, law
     env = ros_context.env()
     node = ros_context.create_node('probe', namespace='/hvsa')
     bag = tmp_path / 'ros_bag'
-    ns = ['-r', '__ns:=/hvsa']
-    with ros_process('hvsa_control.recorder_node', '--ros-args', *ns, '-p', f'output:={bag}',
-                     '-p', f'scenario:={path}', env=env,
-                     log_path=tmp_path / 'recorder.log') as recorder, \
-            ros_process('hvsa_control.controller_node', '--ros-args', *ns,
-                        '-p', f'scenario:={path}', '-p', 'use_sim_time:=true',
-                        '-p', 'confirm_delivery:=true', env=env,
-                        log_path=tmp_path / 'controller.log') as controller, \
-            ros_process('hvsa_sim.sim_node', '--ros-args', *ns, '-p', f'scenario:={path}',
-                        '-p', 'mode:=lockstep', '-p', 'min_subscribers:=3', env=env,
-                        log_path=tmp_path / 'sim.log') as sim:
-        recorder.wait_for_log('recording', timeout=20)
-        controller.wait_for_log('law ', timeout=20)
-        sim.wait_for_log('lockstep', timeout=20)
+    with lockstep_graph(path, bag, env=env, log_dir=tmp_path) as graph:
+        sim, recorder = graph.sim, graph.recorder
         send_timeline(ros_context, node, joints)
         node.create_subscription(JointState, topics.LINK_STATE, lambda _msg: None, STREAM)
         node.create_subscription(JointState, topics.MOTOR_STATE, lambda _msg: None, STREAM)
@@ -105,7 +93,6 @@ def test_a_003_law_in_lockstep_equals_its_offline_run(ros_context, tmp_path, law
                                what=f'the simulator to finish\n{sim.log_tail()}')
         assert sim.returncode == 0, sim.log_tail()
         assert recorder.stop(signal.SIGINT, timeout=30) == 0, recorder.log_tail()
-        del controller
 
     offline_log = simulate(scenario)
     write_bag(offline_log, tmp_path / 'offline_bag')

@@ -29,7 +29,7 @@ from hvsa_control.recording import closed_segments
 from hvsa_control.ros_io import GATED, STREAM
 from hvsa_control.scenario import load_scenario
 from hvsa_sim.runner import simulate, write_bag
-from ros_helpers import cpu_hogs, ros_process
+from ros_helpers import lockstep_graph
 
 REPO = Path(__file__).resolve().parent.parent
 DURATION = 3.0  # s simulated: 3001 states, three times the writer history of 1000
@@ -67,22 +67,11 @@ def test_lockstep_under_cpu_load_loses_nothing_and_equals_offline(ros_context, t
     node = ros_context.create_node('probe', namespace='/hvsa')
     bag = tmp_path / 'ros_bag'
     stats = tmp_path / 'sim_stats.json'
-    ns = ['-r', '__ns:=/hvsa']
-    with cpu_hogs(4) as hogs, \
-            ros_process('hvsa_control.recorder_node', '--ros-args', *ns, '-p', f'output:={bag}',
-                        '-p', f'scenario:={path}', '-p', 'segment_duration:=1.0', env=env,
-                        log_path=tmp_path / 'recorder.log') as recorder, \
-            ros_process('hvsa_control.controller_node', '--ros-args', *ns,
-                        '-p', f'scenario:={path}', '-p', 'confirm_delivery:=true',
-                        '-p', 'use_sim_time:=true', env=env,
-                        log_path=tmp_path / 'controller.log') as controller, \
-            ros_process('hvsa_sim.sim_node', '--ros-args', *ns, '-p', f'scenario:={path}',
-                        '-p', 'mode:=lockstep', '-p', 'min_subscribers:=3',
-                        '-p', 'lockstep_timeout:=60.0', '-p', f'stats_file:={stats}', env=env,
-                        log_path=tmp_path / 'sim.log') as sim:
-        recorder.wait_for_log('recording', timeout=60)
-        controller.wait_for_log('law ', timeout=60)
-        sim.wait_for_log('lockstep', timeout=60)
+    with lockstep_graph(path, bag, env=env, log_dir=tmp_path, hogs=4,
+                        recorder_params={'segment_duration': 1.0},
+                        sim_params={'lockstep_timeout': 60.0, 'stats_file': stats},
+                        ready_timeout=60) as graph:
+        recorder, controller, sim, hogs = graph.recorder, graph.controller, graph.sim, graph.hogs
         send_timeline(ros_context, node)
         seen: list[object] = []
         node.create_subscription(JointState, topics.LINK_STATE, seen.append, STREAM)
