@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 
+from graph_processes import graph_env, start, stop
 import yaml
 
 from hvsa_control.scenario import resolve_scenario_path
@@ -46,39 +45,26 @@ def scenario_file(folder: Path, duration: float | None) -> Path:
     return path
 
 
-def start(module: str, args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, '-m', module, *args], env=env,
-                            stdout=log.open('wb'), stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL, start_new_session=True)
-
-
 def run(mode: str, folder: Path, env: dict[str, str], duration: float | None,
         priority: int = 0) -> dict:
     path = scenario_file(folder, duration)
     stats = folder / f'{mode}_stats.json'
     ns = ['--ros-args', '-r', '__ns:=/hvsa']
-    controller = start('hvsa_control.controller_node',
-                       [*ns, '-p', f'scenario:={path}', '-p', 'use_sim_time:=true', '-p',
-                        f'realtime_priority:={max(priority - 1, 0)}'], env,
-                       folder / 'controller.log')
-    sim = start('hvsa_sim.sim_node', [*ns, '-p', f'scenario:={path}', '-p', f'mode:={mode}',
-                                      '-p', 'min_subscribers:=2', '-p', f'stats_file:={stats}',
-                                      '-p', f'realtime_priority:={priority}'],
-                env, folder / 'sim.log')
-    player = start('hvsa_control.cmd_cli', ['play', str(path), '--scenario', str(path),
-                                            '--wait', '60'], env, folder / 'player.log')
+    controller = start(['-m', 'hvsa_control.controller_node', *ns, '-p', f'scenario:={path}',
+                        '-p', 'use_sim_time:=true',
+                        '-p', f'realtime_priority:={max(priority - 1, 0)}'],
+                       env, folder / 'controller.log')
+    sim = start(['-m', 'hvsa_sim.sim_node', *ns, '-p', f'scenario:={path}', '-p', f'mode:={mode}',
+                 '-p', 'min_subscribers:=2', '-p', f'stats_file:={stats}',
+                 '-p', f'realtime_priority:={priority}'], env, folder / 'sim.log')
+    player = start(['-m', 'hvsa_control.cmd_cli', 'play', str(path), '--scenario', str(path),
+                    '--wait', '60'], env, folder / 'player.log')
     try:
         code = sim.wait(timeout=(duration or 6.0) * 20 + 120)
         if code != 0 and not (mode == 'realtime' and stats.exists()):
             raise RuntimeError(f'simulator exited {code}: {(folder / "sim.log").read_text()}')
     finally:
-        for proc in (player, controller, sim):
-            if proc.poll() is None:
-                proc.send_signal(2)
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+        stop(player, controller, sim)
     return json.loads(stats.read_text())
 
 
@@ -102,8 +88,7 @@ def main() -> None:
 
 
 def bench(args: argparse.Namespace) -> None:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    env = graph_env(args.domain)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         if args.what in ('lockstep', 'all'):

@@ -29,12 +29,11 @@ import json
 import os
 from pathlib import Path
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from typing import Any
 
+from graph_processes import graph_env, start, stop
 import numpy as np
 import yaml
 
@@ -92,23 +91,6 @@ def scenario_file(folder: Path, duration: float) -> Path:
     path = folder / 'bench_inputs.yaml'
     path.write_text(yaml.safe_dump(data))
     return path
-
-
-def start(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, *args], env=env, stdout=log.open('wb'),
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            start_new_session=True)
-
-
-def stop(*procs: subprocess.Popen) -> None:
-    for proc in procs:
-        if proc.poll() is None:
-            proc.send_signal(2)
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
 
 
 def stats(values: list[float]) -> str:
@@ -374,8 +356,7 @@ def main() -> None:
                         'pretension, torque)')
     parser.add_argument('--domain', type=int, default=91)
     args = parser.parse_args()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    env = graph_env(args.domain)
     os.environ.update(ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
