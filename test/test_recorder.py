@@ -21,6 +21,7 @@ from typing import Any
 from builtin_interfaces.msg import Time
 import numpy as np
 import pytest
+from rclpy.duration import Duration
 from rclpy.publisher import Publisher
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.qos import QoSProfile
@@ -38,12 +39,14 @@ from hvsa_control.recorder_node import parse_topic_entry
 from hvsa_control.recorder_node import storage_plugin
 from hvsa_control.recorder_node import TopicEntry
 from hvsa_control.recording import closed_segments
+from hvsa_control.recording import open_segment_dir
 from ros_helpers import claim_domain_id
 from ros_helpers import ros_env
 from ros_helpers import ros_process
 from ros_helpers import RosProcess
 from ros_helpers import RosTestContext
 from ros_helpers import wait_for_subscriptions
+from ros_helpers import wait_until
 
 MODULE = 'hvsa_control.recorder_node'
 NAMESPACE = '/hvsa'
@@ -123,6 +126,19 @@ def start_and_match(
     return publishers
 
 
+def wait_acked(publishers: list[Publisher], timeout: float = 30.0) -> None:
+    """Wait until the recorder's readers hold everything ``publishers`` sent so far (published
+    is not yet received: on a loaded machine the middleware may lag behind by many messages)."""
+    for publisher in publishers:
+        assert publisher.wait_for_all_acked(Duration(seconds=timeout)), publisher.topic_name
+
+
+def stopped(pid: int) -> bool:
+    """Whether the main thread of process ``pid`` is stopped (by SIGSTOP)."""
+    state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    return state in ('T', 't')
+
+
 def joint_state(sequence: int, frame: str) -> JointState:
     """JointState numbered ``sequence`` (in ``position[0]``), stamped with system time."""
     now = time.time_ns()
@@ -185,6 +201,7 @@ def test_records_every_message_and_stops_cleanly(
             for publisher, frame in zip(publishers, ('link', 'motor')):
                 publisher.publish(joint_state(sequence, frame))
             time.sleep(max(0.0, start + (sequence + 1) * PERIOD - time.monotonic()))
+        wait_acked(publishers)  # what the recorder had received when stopped is what it keeps
         assert proc.stop(signum, timeout=15) == 0, proc.log_tail()
         t_last = time.time_ns()
         log = proc.log()
@@ -238,6 +255,7 @@ def test_sigterm_during_burst_keeps_a_complete_bag(
                 publisher.publish(joint_state(sequence, frame))
             sequence += 1
             if sequence == at_signal:
+                wait_acked(publishers)  # the recorder has received the first at_signal
                 proc.send_signal(signal.SIGTERM)
             time.sleep(max(0.0, start + sequence * PERIOD - time.monotonic()))
         assert proc.wait(timeout=15) == 0, proc.log_tail()
@@ -329,16 +347,32 @@ def test_sigkill_keeps_every_closed_segment(
     bag = tmp_path / 'bag'
     with ros_process(MODULE, *recorder_args(f'output:={bag}', 'segment_duration:=0.5'),
                      env=ros_context.env(), log_path=tmp_path / 'recorder.log', cwd=cwd) as proc:
-        publishers = start_and_match(ros_context, proc)
+        # The writer history holds the whole run (at most 60 s at 1 kHz): a recorder the load
+        # slows down then receives late what it would otherwise miss, a gap it did not cause.
+        publishers = start_and_match(ros_context, proc, depth=60_000)
+
+        def segment_open() -> bool:
+            """At least three segments closed and the next one open (not mid-rotation)."""
+            closed = len(closed_segments(bag))
+            return closed >= 3 and (bag / open_segment_dir(bag.name, closed)).is_dir()
+
         start = time.monotonic()
         sequence = 0
-        # Publish at 1 kHz until three segments are closed, then a little longer, and kill.
-        while len(closed_segments(bag)) < 3 or time.monotonic() - start < 2.0:
+        # Publish at 1 kHz for 2 s and until three segments are closed and the next one is
+        # open, and kill the recorder then: frozen while it is looked at, so that it cannot be
+        # between closing one segment and opening the next when the SIGKILL comes.
+        while True:
             for publisher, frame in zip(publishers, ('link', 'motor')):
                 publisher.publish(joint_state(sequence, frame))
             sequence += 1
             time.sleep(max(0.0, start + sequence * PERIOD - time.monotonic()))
             assert time.monotonic() - start < 60, proc.log_tail()
+            if time.monotonic() - start >= 2.0 and segment_open():
+                os.kill(proc.pid, signal.SIGSTOP)
+                wait_until(lambda: stopped(proc.pid), 10, what='the recorder to stop')
+                if segment_open():
+                    break
+                os.kill(proc.pid, signal.SIGCONT)
         proc.send_signal(signal.SIGKILL)
         assert proc.wait(timeout=15) == -signal.SIGKILL
     segments = closed_segments(bag)
@@ -370,8 +404,6 @@ def test_messages_missed_while_frozen_are_counted_exactly(
 ) -> None:
     """A recorder that cannot keep up (frozen with SIGSTOP) behind a keep-last-10 writer misses
     messages; it counts them exactly and says so in the metadata, its log and the analysis."""
-    from rclpy.duration import Duration
-
     bag = tmp_path / 'bag'
     topic = PUBLISHED[0]
     burst = 5000
