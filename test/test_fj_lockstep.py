@@ -81,7 +81,8 @@ def test_a_003_law_in_lockstep_equals_its_offline_run(ros_context, tmp_path, law
     joints = list(scenario.plant.joint_names)
     node = ros_context.create_node('probe', namespace='/hvsa')
     bag = tmp_path / 'ros_bag'
-    with lockstep_graph(ros_context.env(), tmp_path, path, bag) as (recorder, controller, sim):
+    with lockstep_graph(path, bag, env=ros_context.env(), log_dir=tmp_path) as graph:
+        sim, recorder = graph.sim, graph.recorder
         send_timeline(ros_context, node, joints)
         node.create_subscription(JointState, topics.LINK_STATE, lambda _msg: None, STREAM)
         node.create_subscription(JointState, topics.MOTOR_STATE, lambda _msg: None, STREAM)
@@ -89,7 +90,6 @@ def test_a_003_law_in_lockstep_equals_its_offline_run(ros_context, tmp_path, law
                                what=f'the simulator to finish\n{sim.log_tail()}')
         assert sim.returncode == 0, sim.log_tail()
         assert recorder.stop(signal.SIGINT, timeout=30) == 0, recorder.log_tail()
-        del controller
     off_link = assert_lockstep_equals_offline(bag, scenario, tmp_path)
     # The run did what it was sent: the link followed the move towards 0.05 rad.
     assert 0.02 < off_link.position[-1, 0] < 0.08
@@ -132,7 +132,8 @@ def test_hvsa_cmd_play_gives_the_controller_a_rectangular_velocity_move(ros_cont
     env = ros_context.env()
     bag = tmp_path / 'ros_bag'
     # The third state reader is the player, once it sent the events stamped before the start.
-    with lockstep_graph(env, tmp_path, nodes, bag) as (recorder, controller, sim):
+    with lockstep_graph(nodes, bag, env=env, log_dir=tmp_path) as graph:
+        recorder, controller, sim = graph.recorder, graph.controller, graph.sim
         with ros_process('hvsa_control.cmd_cli', 'play', str(played), env=env,
                          log_path=tmp_path / 'play.log') as player:
             ros_context.spin_until(lambda: sim.returncode is not None, timeout=120,

@@ -93,7 +93,8 @@ def test_lockstep_run_equals_the_offline_run(ros_context, tmp_path, law):
     path = scenario_file(tmp_path, law)
     node = ros_context.create_node('probe', namespace='/hvsa')
     bag = tmp_path / 'ros_bag'
-    with lockstep_graph(ros_context.env(), tmp_path, path, bag) as (recorder, controller, sim):
+    with lockstep_graph(path, bag, env=ros_context.env(), log_dir=tmp_path) as graph:
+        sim, recorder = graph.sim, graph.recorder
         send_timeline(ros_context, node)
         # The third reader of both state topics: the simulator starts only now, with every
         # event delivered.
@@ -103,7 +104,6 @@ def test_lockstep_run_equals_the_offline_run(ros_context, tmp_path, law):
                                what=f'the simulator to finish\n{sim.log_tail()}')
         assert sim.returncode == 0, sim.log_tail()
         assert recorder.stop(signal.SIGINT, timeout=30) == 0, recorder.log_tail()
-        del controller
 
     offline_log = simulate(load_scenario(str(path)))
     write_bag(offline_log, tmp_path / 'offline_bag')
