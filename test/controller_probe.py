@@ -46,9 +46,16 @@ class ControllerGraph:
         self.ctx.spin_until(lambda: time.monotonic() > end, seconds + 5)
 
     def clock(self, ns: int) -> None:
-        """Set the simulated time to ns and give the controller time to read it."""
+        """Set the simulated time to ns and give the controller time to read it.
+
+        The controller ignores states until its first /clock message, so the clock must have
+        reached it first: a reader that matched late gets a reliable sample only at the next
+        heartbeat, after states sent at once. Hence the wait for its acknowledgement.
+        """
+        from rclpy.duration import Duration
         from rosgraph_msgs.msg import Clock
         self.pubs['clock'].publish(Clock(clock=stamp(ns)))
+        assert self.pubs['clock'].wait_for_all_acked(Duration(seconds=10)), 'clock not acked'
         self.settle(0.05)
 
     def state(self, ns: int, q: Any = 0.0, theta: Any = (0.0, 0.0)) -> None:
