@@ -603,3 +603,21 @@ def test_gains_pickle(panda: FlexibleJointRobot) -> None:
         ref = constant_reference(np.full(7, 0.1))
         np.testing.assert_array_equal(build(law, panda, copy).compute(0.0, state, ref).u,
                                       build(law, panda, gains).compute(0.0, state, ref).u)
+
+
+def test_a_gain_change_does_not_sample_the_robot_again(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Condition (33) needs max ||dg/dq||, a property of the robot alone: it is sampled once
+    per robot, so rebuilding the law for a new K_q (a runtime gain change on the control
+    thread) does not sample again."""
+    from hvsa_control.model import bounds
+    calls = []
+    sampled = bounds._sampled_bound
+    monkeypatch.setattr(bounds, '_sampled_bound', lambda *a: calls.append(a) or sampled(*a))
+    robot = load_robot('panda_fj')  # a fresh robot: nothing sampled for it yet
+    first = JointImpedance(robot, JointImpedanceGains(k_q=1000.0, hessian_samples=64))
+    again = JointImpedance(robot, JointImpedanceGains(k_q=1200.0, hessian_samples=64))
+    assert len(calls) == 1
+    assert again.contraction.gravity is first.contraction.gravity
+    assert again.contraction.alpha > first.contraction.alpha  # K_q still enters (33)
+    JointImpedance(robot, JointImpedanceGains(k_q=1000.0, hessian_samples=128))
+    assert len(calls) == 2  # another sample count is another estimate

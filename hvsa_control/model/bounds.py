@@ -10,6 +10,7 @@ a sampled maximum is a lower estimate of the supremum, so callers multiply it by
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import weakref
 
 import numpy as np
 import pinocchio
@@ -43,7 +44,24 @@ def gravity_hessian_bound(links: LinkModel, samples: int = 2048, seed: int = 0,
         samples: random configurations (the neutral one is added).
         seed: seed of the sampler (the same seed gives the same estimate).
         data: scratch data (a fresh one if None).
+
+    The result is kept per link model and (samples, seed): later calls return the same
+    (immutable) result at once.
     """
+    known = _BOUNDS.setdefault(links, {})
+    if (samples, seed) not in known:
+        known[(samples, seed)] = _sampled_bound(links, samples, seed, data)
+    return known[(samples, seed)]
+
+
+#: Bounds already sampled, per link model (immutable) and (samples, seed): a gain change of a
+#: law that checks (33) must not sample the robot again on the control thread.
+_BOUNDS: weakref.WeakKeyDictionary[LinkModel, dict[tuple[int, int], GravityHessianBound]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _sampled_bound(links: LinkModel, samples: int, seed: int,
+                   data: pinocchio.Data | None) -> GravityHessianBound:
     data = data if data is not None else links.create_data()
     lower, upper = links.sample_range()
     rng = np.random.default_rng(seed)
@@ -54,4 +72,6 @@ def gravity_hessian_bound(links: LinkModel, samples: int = 2048, seed: int = 0,
         value = float(np.linalg.norm(links.gravity_jacobian(data, q), 2))
         if value > best:
             best, worst = value, q
-    return GravityHessianBound(best, int(configurations.shape[0]), np.array(worst))
+    worst = np.array(worst)
+    worst.setflags(write=False)  # shared by every caller (see gravity_hessian_bound)
+    return GravityHessianBound(best, int(configurations.shape[0]), worst)
