@@ -575,6 +575,8 @@ def test_gain_matrices_must_be_symmetric_positive_definite(panda: FlexibleJointR
         joint_matrix(panda, 'gains.k_q', np.eye(7) + np.triu(np.ones((7, 7)), 1))
     with pytest.raises(ConfigError, match='7 x 7'):
         joint_matrix(panda, 'gains.k_q', np.eye(6))
+    with pytest.raises(ConfigError, match='gains.k_q: must be finite'):
+        joint_matrix(panda, 'gains.k_q', math.nan)
     with pytest.raises(ConfigError, match='gains.tolerance'):
         JointImpedance(panda, JointImpedanceGains(tolerance=0.0, hessian_samples=16))
 

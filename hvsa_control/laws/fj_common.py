@@ -101,9 +101,11 @@ def joint_matrix(robot: FlexibleJointRobot, key: str, value: Any,
             array = np.eye(n) * float(array)
         elif array.ndim == 1:
             array = np.diag(robot.links.per_joint(key, array))
-    if array.shape != (n, n) or not np.all(np.isfinite(array)):
+    if array.shape != (n, n):
         raise ConfigError(key, f'must be a number, {n} diagonal values, a mapping by joint name '
                           f'or a {n} x {n} matrix, got shape {np.shape(array)}')
+    if not np.all(np.isfinite(array)):
+        raise ConfigError(key, f'must be finite, got {array.tolist()!r:.120}')
     if not np.allclose(array, array.T, rtol=1e-12, atol=0.0):
         raise ConfigError(key, f'must be symmetric, got {array.tolist()}')
     eigenvalues = np.linalg.eigvalsh(array)
